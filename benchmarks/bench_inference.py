@@ -87,7 +87,10 @@ def make_runner(name: str, ckpt, batch_size: int):
     def run_det(frames):
         det.reset()
         for i in range(0, len(frames), batch_size):
-            det.process(frames[i:i + batch_size])
+            for r in det.process(frames[i:i + batch_size]):
+                # built on first access: the whole per-frame job is timed
+                r.record, r.annotated_bgr, r.birdseye_bgr  # noqa: B018
+
     return run_det
 
 

@@ -29,15 +29,14 @@ from pathlib import Path
 
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
-from lanetorch.io.atomic import atomic_path, atomic_write_text
-from lanetorch.io.background import BackgroundWriter
+from lanetorch.io import bag_outputs
+from lanetorch.io.atomic import atomic_write_text
+from lanetorch.io.bag_outputs import OUTPUT_FILES, BagOutputs
 from lanetorch.io.progress import Progress
-from lanetorch.io.rosbag import DEFAULT_TOPIC, BagFrame, BagImages, ImageBagWriter
+from lanetorch.io.rosbag import DEFAULT_TOPIC, BagFrame, BagImages
 
 DONE_MARKER = ".done"
-ANNOTATE_TOPIC = "lane_detection/annotate"
-BIRDSEYE_TOPIC = "lane_detection/birdseye"
-OUTPUT_FILES = ("annotated.mp4", "birdseye.mp4", "lanes.jsonl", "annotated.bag")
+ANNOTATE_TOPIC, BIRDSEYE_TOPIC = bag_outputs.ANNOTATE_TOPIC, bag_outputs.BIRDSEYE_TOPIC
 
 
 def is_bag(path: str | Path) -> bool:
@@ -224,7 +223,6 @@ def _failed(job: BagJob, message: str, start: float) -> BagResult:
 def _process(job: BagJob, show_progress: bool | None) -> tuple[int, int]:
     import torch
 
-    from lanetorch.io.video import VideoWriter
     from lanetorch.output.records import full_record
     from lanetorch.pipeline import LaneDetector
 
@@ -238,8 +236,6 @@ def _process(job: BagJob, show_progress: bool | None) -> tuple[int, int]:
     if opts.calibration:
         from lanetorch.conditioning.calibration import Undistorter
         undistort = Undistorter.from_file(opts.calibration).apply
-    detector = LaneDetector(opts.ckpt, backend=opts.backend, resize=opts.resize,
-                            undistort=undistort, quiet=True)
     batches = _batches(iter(images), max(1, opts.batch_size))
     first = next(batches)
     fps = opts.fps or _stamp_fps(first, opts.default_fps)
@@ -247,36 +243,22 @@ def _process(job: BagJob, show_progress: bool | None) -> tuple[int, int]:
     # If a previous run left a marker for an older input, it no longer describes the outputs.
     with contextlib.suppress(FileNotFoundError):
         (out / DONE_MARKER).unlink()
+    wb, hb = opts.ckpt.bev_size
     frames = detected = 0
-    with contextlib.ExitStack() as stack:
-        annotated = stack.enter_context(VideoWriter(out / "annotated.mp4", fps))
-        birdseye = stack.enter_context(VideoWriter(out / "birdseye.mp4", fps))
-        jsonl = stack.enter_context(atomic_path(out / "lanes.jsonl"))
-        lines = stack.enter_context(open(jsonl, "w"))
-        bag = stack.enter_context(ImageBagWriter(out / "annotated.bag", fmt="ros1"))
-        progress = stack.enter_context(Progress(len(images), job.bag.name,
-                                                enabled=show_progress))
+    # the writer starts first: its start-up overlaps with building the detector
+    with BagOutputs(out, fps, first[0].bgr.shape, (hb, wb, 3)) as outputs, \
+            Progress(len(images), job.bag.name, enabled=show_progress) as progress:
+        detector = LaneDetector(opts.ckpt, backend=opts.backend, resize=opts.resize,
+                                undistort=undistort, quiet=True)
         source = str(job.bag)
-
-        def write(batch, results):
-            for f, r in zip(batch, results, strict=True):
-                annotated.write(r.annotated_bgr)
-                birdseye.write(r.birdseye_bgr)
-                lines.write(json.dumps(full_record(f.index, source, f.stamp_ns, r.record))
-                            + "\n")
-                log_ns = f.bag_time_ns or f.stamp_ns
-                bag.write(ANNOTATE_TOPIC, r.annotated_bgr, log_ns, f.frame_id,
-                          header_stamp_ns=f.stamp_ns)
-                bag.write(BIRDSEYE_TOPIC, r.birdseye_bgr, log_ns, f.frame_id,
-                          header_stamp_ns=f.stamp_ns)
-
-        # entered last, so it drains (or, on an error, drops its queue) before the files close
-        writer = stack.enter_context(BackgroundWriter())
         for batch in _chain_first(first, batches):
             results = detector.process([f.bgr for f in batch],
                                        [f"{source} message {f.index}" for f in batch])
-            writer.submit(write, batch, results)
-            detected += sum(bool(r.record.get("detected")) for r in results)
+            for f, r in zip(batch, results, strict=True):
+                line = json.dumps(full_record(f.index, source, f.stamp_ns, r.record))
+                outputs.write(r.annotated_bgr, r.birdseye_bgr, line,
+                              f.bag_time_ns or f.stamp_ns, f.frame_id, f.stamp_ns)
+                detected += r.detected
             frames += len(batch)
             progress.update(len(batch))
     return frames, detected

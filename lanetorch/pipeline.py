@@ -12,7 +12,6 @@ Example:
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -30,13 +29,62 @@ from lanetorch.threshold.lane_binary import LaneBinary
 UNABLE = "unable to detect lanes"
 
 
-@dataclass
 class FrameResult:
-    record: dict
-    annotated_bgr: np.ndarray
-    birdseye_bgr: np.ndarray
-    track: TrackResult
-    binary_bev: np.ndarray
+    """One frame's result: the tracked lanes (``track``), the binary bird's-eye view
+    (``binary_bev``, (Hb, Wb) uint8 0/1) and, built on first access, the lane ``record``
+    and the pictures ``annotated_bgr`` (the input frame's size) and ``birdseye_bgr``.
+
+    Building the record and pictures lazily lets a writer thread make them while the
+    detector goes on with the next frames; each is built once.
+    """
+
+    def __init__(self, frame_bgr: np.ndarray, input_size: tuple[int, int],
+                 track: TrackResult, binary_bev: np.ndarray, ckpt: Checkpoint):
+        self.track, self.binary_bev = track, binary_bev
+        self._frame, self._input_size, self._ckpt = frame_bgr, tuple(input_size), ckpt
+        self._record: dict | None = None
+        self._annotated: np.ndarray | None = None
+        self._birdseye: np.ndarray | None = None
+
+    @property
+    def detected(self) -> bool:
+        return self.track.detected
+
+    def _input_scale(self) -> tuple[float, float] | None:
+        w0, h0 = self._input_size
+        w, h = self._ckpt.image_size
+        return None if (w0, h0) == (w, h) else (w0 / w, h0 / h)
+
+    @property
+    def record(self) -> dict:
+        if self._record is None:
+            record = frame_record(self.track, self._ckpt)
+            scale = self._input_scale()
+            if scale is not None:
+                # --resize: report points in the input's own pixels
+                for side in ("left", "right"):
+                    if record[side]:
+                        record[side]["points"] = [[round(x * scale[0], 2),
+                                                   round(y * scale[1], 2)]
+                                                  for x, y in record[side]["points"]]
+            self._record = record
+        return self._record
+
+    @property
+    def annotated_bgr(self) -> np.ndarray:
+        if self._annotated is None:
+            annotated = annotate_frame(self._frame, self.track, self._ckpt)
+            if self._input_scale() is not None:
+                annotated = cv2.resize(annotated, self._input_size,
+                                       interpolation=cv2.INTER_LINEAR)
+            self._annotated = annotated
+        return self._annotated
+
+    @property
+    def birdseye_bgr(self) -> np.ndarray:
+        if self._birdseye is None:
+            self._birdseye = birdseye_picture(self.binary_bev, self.track)
+        return self._birdseye
 
 
 class TorchBackend:
@@ -125,17 +173,6 @@ class LaneDetector:
             if not track.detected and not self._failing and not self.quiet:
                 print(UNABLE, file=sys.stderr)
             self._failing = not track.detected
-            record = frame_record(track, self.ckpt)
-            annotated = annotate_frame(frame, track, self.ckpt)
             h0, w0 = original.shape[:2]
-            if (w0, h0) != tuple(self.ckpt.image_size):
-                # --resize: report points and the picture in the input's own pixels
-                sx, sy = w0 / self.ckpt.image_size[0], h0 / self.ckpt.image_size[1]
-                for side in ("left", "right"):
-                    if record[side]:
-                        record[side]["points"] = [[round(x * sx, 2), round(y * sy, 2)]
-                                                  for x, y in record[side]["points"]]
-                annotated = cv2.resize(annotated, (w0, h0), interpolation=cv2.INTER_LINEAR)
-            results.append(FrameResult(record, annotated, birdseye_picture(bev, track), track,
-                                       bev))
+            results.append(FrameResult(frame, (w0, h0), track, bev, self.ckpt))
         return results

@@ -81,6 +81,13 @@ class OpenCVBackend:
         cx, cy = map_x - x0, map_y - y0
         self._crop_maps = cv2.convertMaps(cx.astype(np.float32), cy.astype(np.float32),
                                           cv2.CV_16SC2)
+        # cv2.warpPerspective finds the same source positions (to the same 1/32 px) faster
+        # than remap reads them from maps, but it mirrors points beyond the horizon: use it
+        # only when every bird's-eye pixel lies in front of the camera
+        self._crop_homography = None
+        if bool((grid[..., 0] > -1e5).all()):
+            shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
+            self._crop_homography = np.asarray(ckpt.image_to_bev, np.float64) @ shift
         self._exact = _BilinearTaps(cx.ravel(), cy.ravel(), (x1 - x0, y1 - y0))
 
     def _work_window(self, map_x, map_y, roi) -> tuple[int, int, int, int]:
@@ -136,16 +143,20 @@ class OpenCVBackend:
             # once, as in torch
             strength = cv2.magnitude(gx.astype(np.float32), gy.astype(np.float32))
         peak = np.float32(max(float(strength.max()), 1e-6))
-        q = strength[y0:y1, x0:x1] * np.float32(255.0)
-        q /= peak
-        mask = (q >= self._grad_lo) & (q < self._grad_hi)
+        # the band on q = 255 * strength / peak (float32, as torch) is a band on the
+        # strength itself, with edges found once per frame: q is monotone in the strength
+        lo = _least_strength(peak, self._grad_lo)
+        hi = _least_strength(peak, self._grad_hi)
+        mask = cv2.inRange(strength[y0:y1, x0:x1], float(lo),
+                           float(np.nextafter(hi, np.float32(0))))
+        mask = (mask >> 7).view(np.uint8)  # 255 -> 1
         if t.gradient_mode == "direction" and gy is not None:
             ax = np.abs(gx[y0:y1, x0:x1].astype(np.float32))
             ay = np.abs(gy[y0:y1, x0:x1].astype(np.float32))
             direction = np.arctan2(ay, ax)
             lo, hi = np.float32(t.direction_rad.low), np.float32(t.direction_rad.high)
-            mask &= (direction >= lo) & (direction <= hi)
-        return mask.view(np.uint8)
+            mask &= ((direction >= lo) & (direction <= hi)).view(np.uint8)
+        return mask
 
     def color_mask(self, bgr: np.ndarray) -> np.ndarray:
         """OR of the enabled colour bands on the work window (uint8 0/1)."""
@@ -214,14 +225,18 @@ class OpenCVBackend:
             self._check(bgr)
             m = self._window_binary(self.condition(bgr))
             # 0/255 so the 8-bit bilinear result can be cut at the midpoint (>= 0.5)
-            bev = cv2.remap(m * np.uint8(255), *self._crop_maps, cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            on = bev >= 128
-            doubt = np.flatnonzero((bev >= 128 - _REMAP_DOUBT_LEVELS)
-                                   & (bev <= 128 + _REMAP_DOUBT_LEVELS))
-            if len(doubt):
-                on.ravel()[doubt] = self._exact.sample(m, doubt) >= 0.5
-            out[i] = on
+            if self._crop_homography is not None:
+                bev = cv2.warpPerspective(m * np.uint8(255), self._crop_homography, (wb, hb),
+                                          flags=cv2.INTER_LINEAR,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            else:
+                bev = cv2.remap(m * np.uint8(255), *self._crop_maps, cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            cv2.threshold(bev, 127, 1, cv2.THRESH_BINARY, dst=out[i])
+            doubt = cv2.inRange(bev, 128 - _REMAP_DOUBT_LEVELS, 128 + _REMAP_DOUBT_LEVELS)
+            if cv2.countNonZero(doubt):
+                where = np.flatnonzero(doubt.ravel().view(bool))
+                out[i].ravel()[where] = self._exact.sample(m, where) >= 0.5
         return out
 
     def warp(self, frame_bgr: np.ndarray) -> np.ndarray:
@@ -249,8 +264,11 @@ class _BilinearTaps:
             self.index.append(iy * (w + 2) + ix)
             self.weight.append(wt)
 
+        self._padded = np.zeros((h + 2, w + 2), np.uint8)
+
     def sample(self, image: np.ndarray, where: np.ndarray) -> np.ndarray:
-        flat = np.pad(image, 1).ravel()
+        self._padded[1:-1, 1:-1] = image
+        flat = self._padded.ravel()
         return sum(wt[where] * flat[idx[where]] for idx, wt in zip(self.index, self.weight,
                                                                      strict=True))
 
@@ -274,6 +292,25 @@ def _lab_b_255(bgr: np.ndarray) -> np.ndarray:
         return np.where(t > 0.008856, np.cbrt(np.maximum(t, np.float32(0.008856))),
                         np.float32(7.787) * t + np.float32(4.0 / 29.0))
     return np.clip(np.round(np.float32(200.0) * (f(y) - f(z)) + np.float32(128.0)), 0, 255)
+
+
+def _least_strength(peak: np.float32, level: np.float32) -> np.float32:
+    """The least float32 ``s >= 0`` with ``255 * s / peak >= level`` in float32 arithmetic
+    (inf if none): ``q(s)`` is monotone, so bisect on the float32 bit patterns, which
+    order non-negative floats."""
+    def q(bits: int) -> np.float32:
+        return np.float32(np.uint32(bits).view(np.float32) * np.float32(255.0)) / peak
+
+    lo, hi = 0, int(np.float32(np.inf).view(np.uint32))  # q(inf) = inf >= any level
+    if q(lo) >= level:
+        return np.float32(0.0)
+    while hi - lo > 1:  # q(lo) < level <= q(hi)
+        mid = (lo + hi) // 2
+        if q(mid) >= level:
+            hi = mid
+        else:
+            lo = mid
+    return np.uint32(hi).view(np.float32)
 
 
 def _band_u8(chan: np.ndarray, low: float, high: float) -> np.ndarray:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from lanetorch.checkpoint import LineFitParams
@@ -51,6 +52,19 @@ def scaled_params(params: LineFitParams, bev_size: tuple[int, int]) -> tuple[flo
     return params.margin_px * sx, minpix, params.lookahead_margin_px * sx
 
 
+def lane_pixels(binary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ys, xs) of the non-zero pixels of a (H, W) image, row by row (as ``nonzero()``)."""
+    if binary.dtype != np.uint8 or not binary.flags.c_contiguous:
+        binary = np.ascontiguousarray(binary != 0, dtype=np.uint8)
+    # cv2.findNonZero is ~20x faster than ndarray.nonzero on a sparse uint8 image
+    pts = cv2.findNonZero(binary)
+    if pts is None:
+        empty = np.empty(0, np.int32)
+        return empty, empty
+    pts = pts.reshape(-1, 2)
+    return np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 0])
+
+
 def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int) -> LaneLine | None:
     # a parabola needs rows spread over the image, not just many pixels in one blob
     if len(xs) < min_pixels or np.ptp(ys) < 10:
@@ -68,15 +82,16 @@ def _nearest_peak(hist: np.ndarray, centre: int, side: int, min_share: float) ->
     """Column of the local maximum nearest ``centre`` on one side (-1 left, +1 right) that
     reaches ``min_share`` of that side's highest peak; None if the side is empty."""
     part = hist[:centre][::-1] if side < 0 else hist[centre:]
-    if part.max() <= 0:
+    if len(part) == 0 or part.max() <= 0:
         return None
     floor = min_share * part.max()
-    for i in range(len(part)):
-        left = part[i - 1] if i > 0 else -1
-        right = part[i + 1] if i + 1 < len(part) else -1
-        if part[i] >= floor and part[i] >= left and part[i] >= right:
-            return centre - 1 - i if side < 0 else centre + i
-    return None
+    left = np.concatenate([[-1.0], part[:-1]])
+    right = np.concatenate([part[1:], [-1.0]])
+    peaks = np.flatnonzero((part >= floor) & (part >= left) & (part >= right))
+    if len(peaks) == 0:
+        return None
+    i = int(peaks[0])
+    return centre - 1 - i if side < 0 else centre + i
 
 
 def lane_bases(binary: np.ndarray, smooth_px: int = 9,
@@ -113,7 +128,7 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
     """
     h, w = binary.shape
     margin, minpix, _ = scaled_params(params, (w, h))
-    ys, xs = binary.nonzero()
+    ys, xs = lane_pixels(binary)  # sorted by row
     bases = lane_bases(binary, min_share=params.base_peak_share)
     win_h = h / params.n_windows
     found: list[list[np.ndarray]] = [[], []]
@@ -122,11 +137,12 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
     for i in range(params.n_windows):
         y1 = int(round(h - i * win_h))
         y0 = int(round(h - (i + 1) * win_h))
-        in_rows = (ys >= y0) & (ys < y1)
+        r0, r1 = np.searchsorted(ys, (y0, y1))  # the pixels of rows y0 .. y1 - 1
+        row_xs = xs[r0:r1]
         for side in (0, 1):
             x0, x1 = int(current[side] - margin), int(current[side] + margin)
             windows.append((x0, y0, x1, y1))
-            idx = np.flatnonzero(in_rows & (xs >= x0) & (xs < x1))
+            idx = r0 + np.flatnonzero((row_xs >= x0) & (row_xs < x1))
             if len(idx) > minpix:
                 centre = int(np.mean(xs[idx]))
                 gap = current[1] - centre if side == 0 else centre - current[0]
@@ -148,13 +164,14 @@ def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams) 
     """Fit again using only pixels within the look-ahead margin of the previous fit."""
     h, w = binary.shape
     _, _, margin = scaled_params(params, (w, h))
-    ys, xs = binary.nonzero()
+    ys, xs = lane_pixels(binary)
+    rows = np.arange(h, dtype=np.float64)
     lines = []
     for prev in (previous.left, previous.right):
         if prev is None:
             lines.append(None)
             continue
-        centre = np.polyval(prev.coeffs, ys)
+        centre = np.polyval(prev.coeffs, rows)[ys]  # the previous curve, once per row
         keep = np.abs(xs - centre) < margin
         lines.append(_fit(xs[keep], ys[keep], params.min_lane_pixels))
     return LineFit(lines[0], lines[1], [], "lookahead")

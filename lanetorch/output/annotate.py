@@ -16,7 +16,7 @@ FAIL_BGR = (0, 0, 255)
 
 def _curve(coeffs: np.ndarray, hb: int) -> np.ndarray:
     ys = np.linspace(0, hb - 1, max(hb // 4, 2))
-    return np.c_[np.polyval(coeffs, ys), ys]
+    return np.column_stack([np.polyval(coeffs, ys), ys])
 
 
 def _text(img: np.ndarray, lines: list[str], color=(255, 255, 255)) -> None:
@@ -29,41 +29,70 @@ def _text(img: np.ndarray, lines: list[str], color=(255, 255, 255)) -> None:
     x1 = min(img.shape[1] - 1, 2 * pad + max(s[0] for s in sizes))
     y1 = min(img.shape[0] - 1, pad + step * len(lines))
     roi = img[:y1, :x1]
-    roi[:] = (roi * 0.4).astype(np.uint8)
+    roi[:] = cv2.convertScaleAbs(roi, alpha=0.4)
     for i, line in enumerate(lines):
         cv2.putText(img, line, (pad, pad + step * i + sizes[i][1]), cv2.FONT_HERSHEY_SIMPLEX,
                     scale, color, thick, cv2.LINE_AA)
 
 
+_SUBPIXEL_BITS = 2  # polygon vertices at 1/4 px
+
+
+def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint
+                  ) -> list[tuple[np.ndarray, tuple[int, int, int]]] | None:
+    """The lane area and the two lane lines as (image polygon (N, 2), BGR colour), in
+    drawing order; the lines are bands ``max(2, Wb // 80)`` bird's-eye pixels wide, so
+    they thin with distance as painted lines do. None if the region is not all in front
+    of the camera. Bird's-eye x is clipped to the bird's-eye image, as a warp would."""
+    wb, hb = ckpt.bev_size
+    lc, rc = _curve(left, hb), _curve(right, hb)
+    half = np.array([max(2, wb // 80) / 2.0, 0.0])
+    shapes = [(np.vstack([lc, rc[::-1]]), LANE_FILL_BGR),
+              (np.vstack([lc - half, (lc + half)[::-1]]), LEFT_BGR),
+              (np.vstack([rc - half, (rc + half)[::-1]]), RIGHT_BGR)]
+    pts = np.vstack([poly for poly, _ in shapes])
+    u = np.clip(pts[:, 0], -0.5, wb - 0.5)
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = ckpt.bev_to_image
+    z = m20 * u + m21 * pts[:, 1] + m22
+    if not np.all(z > 1e-9):
+        return None
+    img = np.column_stack([(m00 * u + m01 * pts[:, 1] + m02) / z,
+                           (m10 * u + m11 * pts[:, 1] + m12) / z])
+    ends = np.cumsum([len(poly) for poly, _ in shapes])
+    return [(img[end - len(poly):end], color) for (poly, color), end in zip(shapes, ends,
+                                                                             strict=True)]
+
+
 def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
                    alpha: float = 0.35) -> np.ndarray:
-    """The frame with the lane area between the two fits filled (warped back with ``Minv``)
-    and curvature and offset written on it."""
+    """The frame with the lane area between the two fits filled and blended, the two lane
+    lines drawn, and curvature and offset written on it (BGR uint8, the frame's size).
+
+    The bird's-eye shapes are mapped into the image with ``bev_to_image`` (a homography
+    maps straight edges to straight edges) and filled there, on the lane's bounding box
+    only: the classic "draw in the bird's-eye view, warp back with Minv", without warping
+    a whole picture per frame."""
     out = frame_bgr.copy()
     if not result.detected:
         _text(out, ["unable to detect lanes"], FAIL_BGR)
         return out
-    wb, hb = ckpt.bev_size
-    left, right = _curve(result.left, hb), _curve(result.right, hb)
-    area = np.zeros((hb, wb, 3), np.uint8)
-    poly = np.vstack([left, right[::-1]]).round().astype(np.int32)
-    cv2.fillPoly(area, [poly], LANE_FILL_BGR)
-    for curve, color in ((left, LEFT_BGR), (right, RIGHT_BGR)):
-        cv2.polylines(area, [curve.round().astype(np.int32)], False, color, max(2, wb // 80))
     h, w = frame_bgr.shape[:2]
-    # warp and blend only the rows the bird's-eye region covers (its top edge down), and
-    # within them only the lane's bounding box: most of the frame is sky and verge
-    corners = np.array([[0, 0, 1], [wb, 0, 1], [0, hb, 1], [wb, hb, 1]], float) @ \
-        ckpt.bev_to_image.T
-    top = int(min(h - 1, max(0, np.floor((corners[:, 1] / corners[:, 2]).min()))))
-    shift = np.array([[1, 0, 0], [0, 1, -top], [0, 0, 1]], float)
-    back = cv2.warpPerspective(area, shift @ ckpt.bev_to_image, (w, h - top))
-    mask = cv2.cvtColor(back, cv2.COLOR_BGR2GRAY)
-    x, y, bw, bh = cv2.boundingRect(mask)
-    if bw and bh:
-        roi = out[top + y:top + y + bh, x:x + bw]
-        blended = cv2.addWeighted(roi, 1.0 - alpha, back[y:y + bh, x:x + bw], alpha, 0)
-        cv2.copyTo(blended, mask[y:y + bh, x:x + bw], roi)
+    shapes = lane_polygons(result.left, result.right, ckpt)
+    if shapes is not None:
+        pts = np.vstack([p for p, _ in shapes])
+        x0, y0 = np.clip(np.floor(pts.min(axis=0)).astype(int) - 1, 0, [w, h])
+        x1, y1 = np.clip(np.ceil(pts.max(axis=0)).astype(int) + 2, 0, [w, h])
+        if x1 > x0 and y1 > y0:
+            paint = np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
+            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            scale = 1 << _SUBPIXEL_BITS
+            for poly, color in shapes:
+                fixed = np.round((poly - [x0, y0]) * scale).astype(np.int32)
+                cv2.fillPoly(paint, [fixed], color, cv2.LINE_8, _SUBPIXEL_BITS)
+                cv2.fillPoly(mask, [fixed], 255, cv2.LINE_8, _SUBPIXEL_BITS)
+            roi = out[y0:y1, x0:x1]
+            blended = cv2.addWeighted(roi, 1.0 - alpha, paint, alpha, 0)
+            cv2.copyTo(blended, mask, roi)
     curv = "straight" if result.curvature_m is None or result.curvature_m > 5000 else \
         f"{result.curvature_m:.0f} m"
     side = "right" if (result.offset_m or 0) > 0 else "left"
@@ -78,7 +107,7 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
 def birdseye_picture(binary_bev: np.ndarray, result: TrackResult) -> np.ndarray:
     """(Hb, Wb, 3) BGR: lane pixels, the search windows and the fitted curves."""
     hb, wb = binary_bev.shape
-    out = np.dstack([binary_bev * 255] * 3).astype(np.uint8)
+    out = cv2.cvtColor(binary_bev.astype(np.uint8) * np.uint8(255), cv2.COLOR_GRAY2BGR)
     fit = result.fit
     for line, color in ((fit.left, LEFT_BGR), (fit.right, RIGHT_BGR)):
         if line is not None:

@@ -22,19 +22,21 @@ def lane_image_points(coeffs: np.ndarray, ckpt: Checkpoint,
     # sample the curve densely, extended below the bird's-eye bottom to reach the image bottom
     v = np.linspace(0.0, 4.0 * hb, 8 * hb)
     u = np.polyval(coeffs, v)
-    p = np.c_[u, v, np.ones_like(u)] @ bev_to_image.T
-    front = p[:, 2] > 1e-9
-    xy = p[front, :2] / p[front, 2:3]
-    if len(xy) < 2:
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = bev_to_image
+    pz = m20 * u + m21 * v + m22
+    front = pz > 1e-9
+    xs_img = (m00 * u[front] + m01 * v[front] + m02) / pz[front]
+    ys_img = (m10 * u[front] + m11 * v[front] + m12) / pz[front]
+    if len(xs_img) < 2:
         return []
-    corners = np.array([[0.0, 0.0, 1.0], [wb, 0.0, 1.0]]) @ bev_to_image.T
-    top = float(np.min(corners[:, 1] / corners[:, 2]))
-    order = np.argsort(xy[:, 1])
-    ys_sorted, xs_sorted = xy[order, 1], xy[order, 0]
+    top = min((m10 * x + m12) / (m20 * x + m22) for x in (0.0, float(wb)))
+    if not np.all(np.diff(ys_img) > 0):  # image rows usually grow with v; else sort
+        order = np.argsort(ys_img)
+        ys_img, xs_img = ys_img[order], xs_img[order]
     rows = np.arange(h - 1, max(top, 0.0) - 1e-9, -row_step_px, dtype=np.float64)
-    rows = rows[(rows >= ys_sorted[0]) & (rows <= ys_sorted[-1])]
-    xs = np.interp(rows, ys_sorted, xs_sorted)
-    return [[round(float(x), 2), float(y)] for x, y in zip(xs, rows, strict=True)]
+    rows = rows[(rows >= ys_img[0]) & (rows <= ys_img[-1])]
+    xs = np.interp(rows, ys_img, xs_img)
+    return [[round(x, 2), y] for x, y in zip(xs.tolist(), rows.tolist(), strict=True)]
 
 
 def _finite(x: float | None) -> float | None:
