@@ -203,6 +203,10 @@ class BagOutputs:
             root = str(Path(__file__).resolve().parents[2])
             env = dict(os.environ)
             env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+            # glibc: keep freed image-sized buffers for reuse instead of mapping fresh
+            # (page-faulting) memory for each serialised message
+            env.setdefault("MALLOC_MMAP_THRESHOLD_", str(64 * 2**20))
+            env.setdefault("MALLOC_TRIM_THRESHOLD_", str(256 * 2**20))
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "lanetorch.io.bag_outputs", str(theirs.fileno()),
                  str(mem_fd)], pass_fds=(theirs.fileno(), mem_fd), env=env,
@@ -300,3 +304,5 @@ class BagOutputs:
 
 if __name__ == "__main__":  # the writer process: python -m lanetorch.io.bag_outputs FD FD
     _writer_main(Connection(int(sys.argv[1])), int(sys.argv[2]))
+    sys.stderr.flush()
+    os._exit(0)  # all files are closed: skip the interpreter's slow teardown
