@@ -31,7 +31,7 @@ from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
 from lanetorch.io import bag_outputs
 from lanetorch.io.atomic import atomic_write_text
-from lanetorch.io.bag_outputs import OUTPUT_FILES, BagOutputs
+from lanetorch.io.bag_outputs import OUTPUT_FILES, BagOutputs, WriterProcess
 from lanetorch.io.progress import Progress
 from lanetorch.io.rosbag import DEFAULT_TOPIC, BagFrame, BagImages
 
@@ -223,12 +223,23 @@ def _failed(job: BagJob, message: str, start: float) -> BagResult:
 def _process(job: BagJob, show_progress: bool | None) -> tuple[int, int]:
     import torch
 
+    opts = job.options
+    if opts.torch_threads:
+        torch.set_num_threads(opts.torch_threads)
+    with contextlib.ExitStack() as stack:
+        try:  # started first: its start-up overlaps with opening the bag
+            writer: WriterProcess | bool = stack.enter_context(WriterProcess())
+        except OSError:
+            writer = False  # no second process here: write from a thread
+        return _process_with(job, show_progress, writer)
+
+
+def _process_with(job: BagJob, show_progress: bool | None,
+                  writer: WriterProcess | bool) -> tuple[int, int]:
     from lanetorch.output.records import full_record
     from lanetorch.pipeline import LaneDetector
 
     opts = job.options
-    if opts.torch_threads:
-        torch.set_num_threads(opts.torch_threads)
     images = BagImages(job.bag, opts.topic)  # fails early on a missing topic or broken bag
     if len(images) == 0:
         raise InputError(f"{job.bag}: topic {opts.topic!r} has no messages")
@@ -245,8 +256,7 @@ def _process(job: BagJob, show_progress: bool | None) -> tuple[int, int]:
         (out / DONE_MARKER).unlink()
     wb, hb = opts.ckpt.bev_size
     frames = detected = 0
-    # the writer starts first: its start-up overlaps with building the detector
-    with BagOutputs(out, fps, first[0].bgr.shape, (hb, wb, 3)) as outputs, \
+    with BagOutputs(out, fps, first[0].bgr.shape, (hb, wb, 3), writer) as outputs, \
             Progress(len(images), job.bag.name, enabled=show_progress) as progress:
         detector = LaneDetector(opts.ckpt, backend=opts.backend, resize=opts.resize,
                                 undistort=undistort, quiet=True)

@@ -19,12 +19,9 @@ import torch
 
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
-from lanetorch.geometry.perspective import PerspectiveTransform
-from lanetorch.io.frames import bgr_to_tensor
 from lanetorch.lanes.tracker import LaneTracker, TrackResult
 from lanetorch.output.annotate import annotate_frame, birdseye_picture
 from lanetorch.output.records import frame_record
-from lanetorch.threshold.lane_binary import LaneBinary
 
 UNABLE = "unable to detect lanes"
 
@@ -91,6 +88,10 @@ class TorchBackend:
     """Hard-mode tensor ops: BGR uint8 frames -> binary bird's-eye (B, Hb, Wb) uint8."""
 
     def __init__(self, ckpt: Checkpoint):
+        # imported here so that the OpenCV path does not load the tensor ops
+        from lanetorch.geometry.perspective import PerspectiveTransform
+        from lanetorch.threshold.lane_binary import LaneBinary
+
         self.ckpt = ckpt
         self.binary = LaneBinary(ckpt).eval()
         self.perspective = PerspectiveTransform(ckpt.src_points, ckpt.dst_points,
@@ -105,6 +106,8 @@ class TorchBackend:
 
     @torch.no_grad()
     def binary_bev(self, frames_bgr: list[np.ndarray]) -> np.ndarray:
+        from lanetorch.io.frames import bgr_to_tensor
+
         rgb = self.condition(bgr_to_tensor(frames_bgr))
         bev = self.perspective(self.binary(rgb, "hard"))
         return (bev[:, 0] >= 0.5).to(torch.uint8).numpy()

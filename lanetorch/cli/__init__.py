@@ -12,10 +12,12 @@ import sys
 COMMANDS = ["detect", "demo", "synth", "fit", "eval", "info", "ros", "filters", "calibrate"]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of all sub-commands, or of ``only`` that one (its module alone is
+    imported: ``lanetorch detect`` need not load the fitting or ROS code)."""
     parser = argparse.ArgumentParser(prog="lanetorch", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMANDS:
+    for name in [only] if only else COMMANDS:
         try:
             module = importlib.import_module(f"lanetorch.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -29,7 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # the sub-command is the first argument (the top level has no options but --help)
+    args = build_parser(argv[0] if argv and argv[0] in COMMANDS else None).parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:

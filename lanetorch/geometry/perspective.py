@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import kornia
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -14,6 +13,8 @@ def perspective_matrices(src_points: torch.Tensor, dst_points: torch.Tensor
 
     The same matrix as ``cv2.getPerspectiveTransform(src, dst)``; differentiable.
     """
+    import kornia  # imported here: the OpenCV inference path never needs it (~0.15 s)
+
     src = src_points.to(torch.float64).unsqueeze(0)
     dst = dst_points.to(torch.float64).unsqueeze(0)
     M = kornia.geometry.transform.get_perspective_transform(src, dst)[0]

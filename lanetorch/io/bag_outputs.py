@@ -31,10 +31,13 @@ from __future__ import annotations
 import contextlib
 import mmap
 import os
+import pickle
+import queue
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 from multiprocessing.connection import Connection
 from pathlib import Path
 
@@ -84,8 +87,16 @@ class _Files:
 
     def write(self, annotated_bgr: np.ndarray, birdseye_bgr: np.ndarray, line: str,
               log_ns: int, frame_id: str, stamp_ns: int) -> None:
+        self.write_videos(annotated_bgr, birdseye_bgr)
+        self.write_records(annotated_bgr, birdseye_bgr, line, log_ns, frame_id, stamp_ns)
+
+    def write_videos(self, annotated_bgr: np.ndarray, birdseye_bgr: np.ndarray) -> None:
         self._annotated.write(annotated_bgr)
         self._birdseye.write(birdseye_bgr)
+
+    def write_records(self, annotated_bgr: np.ndarray, birdseye_bgr: np.ndarray, line: str,
+                      log_ns: int, frame_id: str, stamp_ns: int) -> None:
+        """The ``lanes.jsonl`` line and the two bag messages."""
         self._lines.write(line + "\n")
         self._bag.write(ANNOTATE_TOPIC, annotated_bgr, log_ns, frame_id,
                         header_stamp_ns=stamp_ns)
@@ -98,6 +109,72 @@ class _Files:
 
 class _Aborted(Exception):
     pass
+
+
+class _VideoThread:
+    """Encodes the two videos of each slot on a thread of the writer process (OpenCV
+    releases the GIL) while the bag messages are written: the writer can use both cores
+    when the detector is done or waiting. ``done(slot)`` is called after each slot."""
+
+    def __init__(self, files: _Files, done):
+        self._files, self._done = files, done
+        self._queue: queue.Queue = queue.Queue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="lanetorch-videos",
+                                        daemon=True)
+
+    def _work(self) -> None:
+        while (item := self._queue.get()) is not None:
+            if self._error is None:
+                slot, annotated, birdseye = item
+                try:
+                    self._files.write_videos(annotated, birdseye)
+                    self._done(slot)
+                except BaseException as exc:  # raised again in the writer's loop
+                    self._error = exc
+
+    def check(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def submit(self, slot: int, annotated: np.ndarray, birdseye: np.ndarray) -> None:
+        self.check()
+        self._queue.put((slot, annotated, birdseye))
+
+    def __enter__(self) -> _VideoThread:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        if exc[0] is None:
+            self.check()
+
+
+class _SlotTracker:
+    """A slot goes back to the detecting process once both its parts (videos; bag and
+    ``lanes.jsonl``) are written; messages from the two threads are sent one at a time."""
+
+    def __init__(self, conn: Connection):
+        self.conn = conn
+        self._lock = threading.Lock()
+        self._left: dict[int, int] = {}
+
+    def send(self, msg: tuple) -> None:
+        with self._lock:
+            self.conn.send(msg)
+
+    def start(self, slot: int) -> None:
+        with self._lock:
+            self._left[slot] = 2
+
+    def done(self, slot: int) -> None:
+        with self._lock:
+            self._left[slot] -= 1
+            if self._left[slot] == 0:
+                del self._left[slot]
+                self.conn.send(("free", slot))
 
 
 def _slot_views(buf, shapes, n_slots: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -123,34 +200,108 @@ def _shared_buffer(size: int) -> tuple[int, mmap.mmap]:
         raise
 
 
-def _writer_main(conn: Connection, mem_fd: int) -> None:
-    """The writer process: write each announced slot, hand it back, close or abort."""
+def _writer_env() -> dict[str, str]:
+    env = dict(os.environ)
+    # the writer must import this lanetorch, wherever it was imported from
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    # glibc: keep freed image-sized buffers for reuse instead of mapping fresh
+    # (page-faulting) memory for each serialised message
+    env.setdefault("MALLOC_MMAP_THRESHOLD_", str(64 * 2**20))
+    env.setdefault("MALLOC_TRIM_THRESHOLD_", str(256 * 2**20))
+    return env
+
+
+class WriterProcess:
+    """A writer interpreter started ahead of its outputs: its start-up (a fresh Python
+    importing NumPy, OpenCV and rosbags, ~0.3 s) then overlaps with opening the bag and
+    building the detector. Hand it to :class:`BagOutputs`; if it is never handed over,
+    leaving the ``with`` block stops it.
+
+    Raises OSError where no process can be started.
+    """
+
+    def __init__(self):
+        ours, theirs = socket.socketpair()
+        try:
+            self.proc: subprocess.Popen | None = subprocess.Popen(
+                [sys.executable, "-m", "lanetorch.io.bag_outputs", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), env=_writer_env(), stdin=subprocess.DEVNULL)
+        except BaseException:
+            ours.close()
+            raise
+        finally:
+            theirs.close()
+        self.sock: socket.socket | None = ours
+
+    def take(self) -> tuple[subprocess.Popen, socket.socket]:
+        """The process and its socket, now owned by the caller."""
+        if self.proc is None or self.sock is None:
+            raise RuntimeError("this writer process was already handed over")
+        taken = (self.proc, self.sock)
+        self.proc = self.sock = None
+        return taken
+
+    def __enter__(self) -> WriterProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.sock is not None:
+            self.sock.close()  # the writer reads EOF and exits
+        if self.proc is not None:
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = self.sock = None
+
+
+def _writer_main(sock: socket.socket) -> None:
+    """The writer process: receive the outputs' description and the ring, write each
+    announced slot and hand it back; close or abort."""
     import cv2
 
+    # imported now, while the detecting process opens its bag
+    import lanetorch.io.rosbag  # noqa: F401
+    import lanetorch.io.video  # noqa: F401
+
     cv2.setNumThreads(1)  # the other core is the detector's
-    out_dir, fps, shapes, n_slots = conn.recv()
+    try:
+        data, fds, _, _ = socket.recv_fds(sock, 1 << 16, 1)
+    except OSError:
+        return
+    if not data or not fds:
+        return  # never used: the detecting process closed the socket
+    conn = Connection(sock.detach())
+    out_dir, fps, shapes, n_slots = pickle.loads(data)
     slot_bytes = sum(int(np.prod(s)) for s in shapes)
-    buf = mmap.mmap(mem_fd, n_slots * slot_bytes)
+    buf = mmap.mmap(fds[0], n_slots * slot_bytes)
+    os.close(fds[0])
+    slots = _SlotTracker(conn)
     try:
         views = _slot_views(buf, shapes, n_slots)
-        with _Files(Path(out_dir), fps) as files:
-            conn.send(("ready",))
+        with _Files(Path(out_dir), fps) as files, _VideoThread(files, slots.done) as videos:
+            slots.send(("ready",))
             while True:
                 msg = conn.recv()
                 if msg[0] == "frame":
                     slot = msg[1]
-                    files.write(views[slot][0], views[slot][1], *msg[2:])
-                    conn.send(("free", slot))
+                    annotated, birdseye = views[slot]
+                    slots.start(slot)
+                    videos.submit(slot, annotated, birdseye)
+                    files.write_records(annotated, birdseye, *msg[2:])
+                    slots.done(slot)
                 elif msg[0] == "close":
                     break
                 else:
                     raise _Aborted
-        conn.send(("closed",))
+        slots.send(("closed",))
     except (_Aborted, EOFError, ConnectionError):
         pass  # aborted, or the detecting process is gone: the temporary files are removed
     except BaseException as exc:
         with contextlib.suppress(Exception):
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            slots.send(("error", f"{type(exc).__name__}: {exc}"))
 
 
 class BagOutputs:
@@ -160,11 +311,12 @@ class BagOutputs:
         out_dir: the bag's output folder.
         fps: frame rate of the two videos.
         annotated_shape, birdseye_shape: (H, W, 3) of the pictures (fixed for a bag).
-        process: write from a second process (default); False writes from a thread.
+        process: write from a second process: True (default) starts one, a
+            :class:`WriterProcess` is used as it is; False writes from a thread.
     """
 
     def __init__(self, out_dir: str | Path, fps: float, annotated_shape: tuple[int, ...],
-                 birdseye_shape: tuple[int, ...], process: bool = True):
+                 birdseye_shape: tuple[int, ...], process: bool | WriterProcess = True):
         self.out_dir, self.fps = Path(out_dir), float(fps)
         self.shapes = (tuple(annotated_shape), tuple(birdseye_shape))
         self.use_process = process
@@ -192,32 +344,23 @@ class BagOutputs:
         return self
 
     def _start_process(self) -> None:
+        writer = self.use_process if isinstance(self.use_process, WriterProcess) \
+            else WriterProcess()
+        self._proc, sock = writer.take()
         slot_bytes = sum(int(np.prod(s)) for s in self.shapes)
         n_slots = int(np.clip(RING_BYTES // max(slot_bytes, 1), MIN_SLOTS, MAX_SLOTS))
-        mem_fd, self._buf = _shared_buffer(n_slots * slot_bytes)
-        ours, theirs = socket.socketpair()
         try:
-            self._views = _slot_views(self._buf, self.shapes, n_slots)
-            self._free = list(range(n_slots))
-            # the writer must import this lanetorch, wherever it was imported from
-            root = str(Path(__file__).resolve().parents[2])
-            env = dict(os.environ)
-            env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-            # glibc: keep freed image-sized buffers for reuse instead of mapping fresh
-            # (page-faulting) memory for each serialised message
-            env.setdefault("MALLOC_MMAP_THRESHOLD_", str(64 * 2**20))
-            env.setdefault("MALLOC_TRIM_THRESHOLD_", str(256 * 2**20))
-            self._proc = subprocess.Popen(
-                [sys.executable, "-m", "lanetorch.io.bag_outputs", str(theirs.fileno()),
-                 str(mem_fd)], pass_fds=(theirs.fileno(), mem_fd), env=env,
-                stdin=subprocess.DEVNULL)
-            self._conn = Connection(ours.detach())
-            self._conn.send((str(self.out_dir), self.fps, self.shapes, n_slots))
+            mem_fd, self._buf = _shared_buffer(n_slots * slot_bytes)
+            try:
+                self._views = _slot_views(self._buf, self.shapes, n_slots)
+                self._free = list(range(n_slots))
+                config = pickle.dumps((str(self.out_dir), self.fps, self.shapes, n_slots))
+                socket.send_fds(sock, [config], [mem_fd])
+            finally:
+                os.close(mem_fd)
+            self._conn = Connection(sock.detach())
         finally:
-            theirs.close()
-            os.close(mem_fd)
-            ours.close()
-
+            sock.close()
 
     def __exit__(self, exc_type, exc, tb):
         if self._thread is not None:
@@ -240,9 +383,12 @@ class BagOutputs:
         return False
 
     def _cleanup_process(self, wait: bool = False) -> None:
+        if self._conn is not None and not wait:
+            self._conn.close()  # the writer reads EOF and drops its temporary files
+            self._conn = None
         if self._proc is not None:
             try:
-                self._proc.wait(timeout=30 if wait else 0)
+                self._proc.wait(timeout=30 if wait else 5)
             except subprocess.TimeoutExpired:
                 self._proc.kill()
                 self._proc.wait()
@@ -302,7 +448,7 @@ class BagOutputs:
             raise OutputError(f"{self.out_dir}: the writer process died") from exc
 
 
-if __name__ == "__main__":  # the writer process: python -m lanetorch.io.bag_outputs FD FD
-    _writer_main(Connection(int(sys.argv[1])), int(sys.argv[2]))
+if __name__ == "__main__":  # the writer process: python -m lanetorch.io.bag_outputs FD
+    _writer_main(socket.socket(fileno=int(sys.argv[1])))
     sys.stderr.flush()
     os._exit(0)  # all files are closed: skip the interpreter's slow teardown
