@@ -240,7 +240,8 @@ def _process_with(job: BagJob, show_progress: bool | None,
     from lanetorch.pipeline import LaneDetector
 
     opts = job.options
-    images = BagImages(job.bag, opts.topic)  # fails early on a missing topic or broken bag
+    # fails early on a missing topic or broken bag; the detector only reads the frames
+    images = BagImages(job.bag, opts.topic, writable=False)
     if len(images) == 0:
         raise InputError(f"{job.bag}: topic {opts.topic!r} has no messages")
     undistort = None
@@ -266,8 +267,10 @@ def _process_with(job: BagJob, show_progress: bool | None,
                                        [f"{source} message {f.index}" for f in batch])
             for f, r in zip(batch, results, strict=True):
                 line = json.dumps(full_record(f.index, source, f.stamp_ns, r.record))
-                outputs.write(r.annotated_bgr, r.birdseye_bgr, line,
-                              f.bag_time_ns or f.stamp_ns, f.frame_id, f.stamp_ns)
+                annotated, birdseye = outputs.buffers()
+                r.draw(annotated, birdseye)  # straight into the writer's shared memory
+                outputs.write(annotated, birdseye, line, f.bag_time_ns or f.stamp_ns,
+                              f.frame_id, f.stamp_ns)
                 detected += r.detected
             frames += len(batch)
             progress.update(len(batch))

@@ -67,6 +67,18 @@ class FrameResult:
             self._record = record
         return self._record
 
+    def draw(self, annotated_out: np.ndarray, birdseye_out: np.ndarray) -> None:
+        """Draw the two pictures into the given (H, W, 3) uint8 arrays (e.g. the slots
+        of an output ring), which then stand for ``annotated_bgr`` and ``birdseye_bgr``."""
+        if self._input_scale() is None:
+            self._annotated = annotate_frame(self._frame, self.track, self._ckpt,
+                                             out=annotated_out)
+        else:
+            small = annotate_frame(self._frame, self.track, self._ckpt)
+            self._annotated = cv2.resize(small, self._input_size, dst=annotated_out,
+                                         interpolation=cv2.INTER_LINEAR)
+        self._birdseye = birdseye_picture(self.binary_bev, self.track, out=birdseye_out)
+
     @property
     def annotated_bgr(self) -> np.ndarray:
         if self._annotated is None:

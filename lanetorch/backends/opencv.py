@@ -30,12 +30,11 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import torch
 
 from lanetorch.checkpoint import Checkpoint
-from lanetorch.geometry.perspective import sampling_grid
+from lanetorch.geometry.perspective import source_positions
 from lanetorch.threshold.morphology import remove_small_blobs
-from lanetorch.threshold.roi import roi_mask
+from lanetorch.threshold.roi import roi_mask_u8
 
 # Sobel of uint8 grey fits int16 up to ksize 5 (|sum of 5x5 weights| * 255 = 24480)
 _INT16_MAX_KSIZE = 5
@@ -62,16 +61,12 @@ class OpenCVBackend:
         t = ckpt.thresholds
         self.image_size = tuple(ckpt.image_size)
         self.bev_size = tuple(ckpt.bev_size)
-        w, h = self.image_size
         # floor(q) in [low, high]  <=>  ceil(low) <= q < floor(high) + 1 for the float32 q
         self._grad_lo = _ceil_f32(t.gradient.low)
         self._grad_hi = np.float32(np.floor(np.float32(t.gradient.high)) + 1)
         # the same source positions as the torch warp (beyond the horizon: far outside)
-        grid = sampling_grid(torch.as_tensor(ckpt.image_to_bev, dtype=torch.float64),
-                             self.image_size, self.bev_size)[0].numpy()
-        map_x = (grid[..., 0] + 1) * (w - 1) / 2
-        map_y = (grid[..., 1] + 1) * (h - 1) / 2
-        roi = roi_mask(self.image_size, ckpt.roi)[0, 0].numpy().astype(np.uint8)
+        map_x, map_y = source_positions(ckpt.image_to_bev, self.bev_size)
+        roi = roi_mask_u8(self.image_size, ckpt.roi)
         self._crop = self._work_window(map_x, map_y, roi)
         x0, y0, x1, y1 = self._crop
         self._roi = roi[y0:y1, x0:x1].copy()
@@ -85,7 +80,7 @@ class OpenCVBackend:
         # than remap reads them from maps, but it mirrors points beyond the horizon: use it
         # only when every bird's-eye pixel lies in front of the camera
         self._crop_homography = None
-        if bool((grid[..., 0] > -1e5).all()):
+        if bool((map_x > -1e5).all()):
             shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
             self._crop_homography = np.asarray(ckpt.image_to_bev, np.float64) @ shift
         self._exact = _BilinearTaps(cx.ravel(), cy.ravel(), (x1 - x0, y1 - y0))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -40,6 +41,24 @@ def sampling_grid(image_to_bev: torch.Tensor, image_size: tuple[int, int],
     xy = torch.where(p[..., 2:3] > 0, xy, torch.full_like(xy, -1e6))
     norm = torch.stack([xy[..., 0] * 2 / (w - 1) - 1, xy[..., 1] * 2 / (h - 1) - 1], dim=-1)
     return norm.unsqueeze(0)
+
+
+def source_positions(image_to_bev: np.ndarray, bev_size: tuple[int, int]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(map_x, map_y), each (Hb, Wb) float64: the image pixel each bird's-eye pixel comes
+    from, as :func:`sampling_grid` in pixels (NumPy, for ``cv2.remap``); beyond the
+    horizon -1e6, which samples nothing."""
+    wb, hb = bev_size
+    m_inv = np.linalg.inv(np.asarray(image_to_bev, np.float64))
+    m_inv = m_inv / m_inv[2, 2]
+    v, u = np.meshgrid(np.arange(hb, dtype=np.float64), np.arange(wb, dtype=np.float64),
+                       indexing="ij")
+    p = np.stack([u, v, np.ones_like(u)], axis=-1) @ m_inv.T
+    front = p[..., 2] > 0
+    z = np.where(front, p[..., 2], 1.0)
+    map_x = np.where(front, p[..., 0] / z, -1e6)
+    map_y = np.where(front, p[..., 1] / z, -1e6)
+    return map_x, map_y
 
 
 def warp_to_bev(image: torch.Tensor, image_to_bev: torch.Tensor, bev_size: tuple[int, int],

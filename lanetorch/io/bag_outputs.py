@@ -322,6 +322,7 @@ class BagOutputs:
         self.use_process = process
         self.count = 0
         self._proc = self._conn = self._buf = self._thread = None
+        self._reserved: int | None = None
 
     # ---------------------------------------------------------------- set-up / teardown
 
@@ -422,10 +423,27 @@ class BagOutputs:
             self._free.append(msg[1])
         return msg[0]
 
+    def buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """Arrays to draw the next frame's two pictures into, then pass to :meth:`write`:
+        with a writer process they are its next ring slot, and nothing is copied."""
+        if self._thread is not None:
+            return (np.empty(self.shapes[0], np.uint8), np.empty(self.shapes[1], np.uint8))
+        if self._reserved is None:
+            self._reserved = self._take_slot()
+        return self._views[self._reserved]
+
+    def _take_slot(self) -> int:
+        while self._receive(block=False) is not None:
+            pass
+        while not self._free:
+            self._receive(block=True)
+        return self._free.pop()
+
     def write(self, annotated_bgr: np.ndarray, birdseye_bgr: np.ndarray, line: str,
               log_ns: int, frame_id: str, stamp_ns: int) -> None:
-        """Queue one frame: its two pictures (BGR uint8), its ``lanes.jsonl`` line (no
-        newline), the bag's record time and the header's frame_id and stamp (ns)."""
+        """Queue one frame: its two pictures (BGR uint8; from :meth:`buffers` or any
+        arrays), its ``lanes.jsonl`` line (no newline), the bag's record time and the
+        header's frame_id and stamp (ns)."""
         for picture, shape in zip((annotated_bgr, birdseye_bgr), self.shapes, strict=True):
             if picture.shape != shape or picture.dtype != np.uint8:
                 raise ValueError(f"{self.out_dir}: picture {picture.shape} {picture.dtype} "
@@ -435,13 +453,13 @@ class BagOutputs:
             self._thread.submit(self._files.write, annotated_bgr, birdseye_bgr, line, log_ns,
                                 frame_id, stamp_ns)
             return
-        while self._receive(block=False) is not None:
-            pass
-        while not self._free:
-            self._receive(block=True)
-        slot = self._free.pop()
-        np.copyto(self._views[slot][0], annotated_bgr)
-        np.copyto(self._views[slot][1], birdseye_bgr)
+        slot, self._reserved = self._reserved, None
+        if slot is None:
+            slot = self._take_slot()
+        views = self._views[slot]
+        for view, picture in zip(views, (annotated_bgr, birdseye_bgr), strict=True):
+            if picture is not view:
+                np.copyto(view, picture)
         try:
             self._conn.send(("frame", slot, line, int(log_ns), frame_id, int(stamp_ns)))
         except ConnectionError as exc:

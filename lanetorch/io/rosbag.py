@@ -138,10 +138,11 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def image_to_bgr(msg, where: str) -> np.ndarray:
+def image_to_bgr(msg, where: str, writable: bool = True) -> np.ndarray:
     """Decode a deserialized ``sensor_msgs/Image`` into (H, W, 3) uint8 BGR.
 
-    ``where`` names the bag and message in error messages.
+    ``where`` names the bag and message in error messages. ``writable=False`` may return
+    a read-only view of the message's bytes instead of a copy (bgr8 needs no conversion).
     """
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     data = msg.data
@@ -170,7 +171,7 @@ def image_to_bgr(msg, where: str) -> np.ndarray:
         img = np.ascontiguousarray(buf).reshape(height, width, channels) if channels > 1 \
             else np.ascontiguousarray(buf).reshape(height, width)
     if conversion is None:
-        return img if img.flags.writeable else img.copy()
+        return img if img.flags.writeable or not writable else img.copy()
     return cv2.cvtColor(img, conversion)
 
 
@@ -190,17 +191,20 @@ class BagImages:
     """The images of one topic of a bag, streamed in bag order.
 
     ``len()`` is the message count from the bag's index (no decoding). Iterating yields
-    :class:`BagFrame`; with ``same_size`` a frame whose size differs from the first raises.
+    :class:`BagFrame`; with ``same_size`` a frame whose size differs from the first raises;
+    with ``writable=False`` frames may be read-only views of the messages (no copy).
 
     Example:
         >>> for f in BagImages("drive.bag"):  # doctest: +SKIP
         ...     print(f.index, f.stamp_ns, f.bgr.shape)
     """
 
-    def __init__(self, path: str | Path, topic: str = DEFAULT_TOPIC, same_size: bool = True):
+    def __init__(self, path: str | Path, topic: str = DEFAULT_TOPIC, same_size: bool = True,
+                 writable: bool = True):
         self.path = _bag_path(path)
         self.topic = topic
         self.same_size = same_size
+        self.writable = writable  # False: frames may be read-only views (no copy)
         with _open_reader(self.path) as reader:
             conns = _topic_connections(reader, self.path, topic)
             self._count = sum(c.msgcount for c in conns)
@@ -229,7 +233,7 @@ class BagImages:
                 if conn.msgtype == COMPRESSED_TYPE:
                     bgr = compressed_to_bgr(msg, where)
                 else:
-                    bgr = image_to_bgr(msg, where)
+                    bgr = image_to_bgr(msg, where, self.writable)
                 size = (bgr.shape[1], bgr.shape[0])
                 if first_size is None:
                     first_size = size

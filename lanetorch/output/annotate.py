@@ -64,15 +64,19 @@ def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint
 
 
 def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
-                   alpha: float = 0.35) -> np.ndarray:
+                   alpha: float = 0.35, out: np.ndarray | None = None) -> np.ndarray:
     """The frame with the lane area between the two fits filled and blended, the two lane
     lines drawn, and curvature and offset written on it (BGR uint8, the frame's size).
 
     The bird's-eye shapes are mapped into the image with ``bev_to_image`` (a homography
     maps straight edges to straight edges) and filled there, on the lane's bounding box
     only: the classic "draw in the bird's-eye view, warp back with Minv", without warping
-    a whole picture per frame."""
-    out = frame_bgr.copy()
+    a whole picture per frame. ``out``: draw into this array (the frame's shape) instead
+    of a new one."""
+    if out is None:
+        out = frame_bgr.copy()
+    else:
+        np.copyto(out, frame_bgr)
     if not result.detected:
         _text(out, ["unable to detect lanes"], FAIL_BGR)
         return out
@@ -104,10 +108,13 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
     return out
 
 
-def birdseye_picture(binary_bev: np.ndarray, result: TrackResult) -> np.ndarray:
-    """(Hb, Wb, 3) BGR: lane pixels, the search windows and the fitted curves."""
+def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
+                     out: np.ndarray | None = None) -> np.ndarray:
+    """(Hb, Wb, 3) BGR: lane pixels, the search windows and the fitted curves (drawn into
+    ``out`` if given)."""
     hb, wb = binary_bev.shape
-    out = cv2.cvtColor(binary_bev.astype(np.uint8) * np.uint8(255), cv2.COLOR_GRAY2BGR)
+    out = cv2.cvtColor(binary_bev.astype(np.uint8) * np.uint8(255), cv2.COLOR_GRAY2BGR,
+                       dst=out)
     fit = result.fit
     for line, color in ((fit.left, LEFT_BGR), (fit.right, RIGHT_BGR)):
         if line is not None:

@@ -15,11 +15,22 @@ def roi_mask(image_size: tuple[int, int], polygon: np.ndarray | None) -> torch.T
         4.0
     """
     w, h = image_size
+    return torch.from_numpy(roi_mask_u8(image_size, polygon)).float().view(1, 1, h, w)
+
+
+def roi_mask_u8(image_size: tuple[int, int], polygon: np.ndarray | None) -> np.ndarray:
+    """:func:`roi_mask` as an (H, W) uint8 0/1 array (for the OpenCV path).
+
+    Example:
+        >>> int(roi_mask_u8((4, 4), np.array([[0, 0], [1, 0], [1, 1], [0, 1]])).sum())
+        4
+    """
+    w, h = image_size
     if polygon is None:
-        return torch.ones(1, 1, h, w)
+        return np.ones((h, w), np.uint8)
     mask = np.zeros((h, w), np.uint8)
     cv2.fillPoly(mask, [np.round(polygon).astype(np.int32)], 1)
-    return torch.from_numpy(mask).float().view(1, 1, h, w)
+    return mask
 
 
 class RegionOfInterest(torch.nn.Module):
