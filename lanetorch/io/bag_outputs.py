@@ -38,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from multiprocessing.connection import Connection
 from pathlib import Path
 
@@ -328,6 +329,7 @@ class BagOutputs:
 
     def __enter__(self) -> BagOutputs:
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        self._started = time.time()
         if self.use_process:
             try:
                 self._start_process()
@@ -381,7 +383,18 @@ class BagOutputs:
                     self._conn.send(("abort",))
         finally:
             self._cleanup_process(wait=True)
+            if sys.exc_info()[0] is not None or exc_type is not None:
+                self._remove_temporaries()
         return False
+
+    def _remove_temporaries(self) -> None:
+        """Temporary files a writer that died (killed, say) could not remove itself."""
+        for name in OUTPUT_FILES:
+            stem, suffix = os.path.splitext(name)
+            for tmp in self.out_dir.glob(f".{stem}.*.tmp{suffix}"):
+                with contextlib.suppress(OSError):
+                    if tmp.stat().st_mtime >= self._started - 1:
+                        tmp.unlink()
 
     def _cleanup_process(self, wait: bool = False) -> None:
         if self._conn is not None and not wait:
