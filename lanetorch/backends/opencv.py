@@ -163,21 +163,23 @@ class OpenCVBackend:
         if t.color.enabled or t.white_l.enabled or t.yellow_h.enabled:
             if t.color_space == "hls" or t.white_l.enabled or t.yellow_h.enabled:
                 hls = cv2.cvtColor(crop, cv2.COLOR_BGR2HLS)
+        # each band is one cv2.inRange over the 3 channels (the others unrestricted)
         if t.color.enabled:
             if t.color_space == "hls":
-                chan = hls[..., 2]
+                out |= _channel_band(hls, 2, t.color.low, t.color.high)
             elif t.color_space == "hsv":
-                chan = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)[..., 1]
+                hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
+                out |= _channel_band(hsv, 1, t.color.low, t.color.high)
             else:
-                chan = _lab_b_255(crop)
-            out |= _band_u8(chan, t.color.low, t.color.high)
+                lab_b = _lab_b_255(crop).astype(np.float32)
+                out |= cv2.inRange(lab_b, float(np.float32(t.color.low)),
+                                   float(np.float32(t.color.high)))
         if t.white_l.enabled:
-            out |= _band_u8(hls[..., 1], t.white_l.low, t.white_l.high)
+            out |= _channel_band(hls, 1, t.white_l.low, t.white_l.high)
         if t.yellow_h.enabled:
-            hue = _band_u8(hls[..., 0], t.yellow_h.low, t.yellow_h.high)
-            sat = (hls[..., 2] >= np.float32(t.yellow_s_min)).view(np.uint8)
-            out |= hue & sat
-        return out
+            out |= _channel_band(hls, 0, t.yellow_h.low, t.yellow_h.high,
+                                 (2, t.yellow_s_min, 255.0))
+        return out >> 7  # 0/255 -> 0/1
 
     def binary(self, bgr: np.ndarray) -> np.ndarray:
         """Combined binary (H, W) uint8 0/1 of one BGR frame (zero outside the window)."""
@@ -251,21 +253,23 @@ class _BilinearTaps:
         ys = np.clip(ys, -2.0, h + 1.0)
         x0, y0 = np.floor(xs), np.floor(ys)
         fx, fy = xs - x0, ys - y0
-        self.index, self.weight = [], []
+        index, weight = [], []
         for dy, dx, wt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)),
                            (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
             iy = np.clip(y0 + dy + 1, 0, h + 1).astype(np.int64)
             ix = np.clip(x0 + dx + 1, 0, w + 1).astype(np.int64)
-            self.index.append(iy * (w + 2) + ix)
-            self.weight.append(wt)
+            index.append(iy * (w + 2) + ix)
+            weight.append(wt)
+        # (N, 4): the four taps of a position side by side, gathered in one go
+        self.index, self.weight = np.stack(index, axis=1), np.stack(weight, axis=1)
 
         self._padded = np.zeros((h + 2, w + 2), np.uint8)
 
     def sample(self, image: np.ndarray, where: np.ndarray) -> np.ndarray:
         self._padded[1:-1, 1:-1] = image
         flat = self._padded.ravel()
-        return sum(wt[where] * flat[idx[where]] for idx, wt in zip(self.index, self.weight,
-                                                                     strict=True))
+        taps = self.weight[where] * flat[self.index[where]]
+        return ((taps[:, 0] + taps[:, 1]) + taps[:, 2]) + taps[:, 3]  # left to right
 
 
 # sRGB level -> linear RGB, as kornia.color.rgb_to_linear_rgb (float32)
@@ -308,6 +312,16 @@ def _least_strength(peak: np.float32, level: np.float32) -> np.float32:
     return np.uint32(hi).view(np.float32)
 
 
-def _band_u8(chan: np.ndarray, low: float, high: float) -> np.ndarray:
-    """``low <= chan <= high`` as uint8 0/1 (the hard band)."""
-    return ((chan >= np.float32(low)) & (chan <= np.float32(high))).view(np.uint8)
+def _channel_band(img: np.ndarray, channel: int, low: float, high: float,
+                  also: tuple[int, float, float] | None = None) -> np.ndarray:
+    """``low <= img[..., channel] <= high`` (and ``also``: (channel, low, high)) on an
+    (H, W, 3) uint8 image, as uint8 0/255. On integer levels the float band ``[low,
+    high]`` is the integer band ``[ceil(low), floor(high)]``."""
+    lower, upper = [0, 0, 0], [255, 255, 255]
+    for c, lo, hi in [(channel, low, high)] + ([also] if also else []):
+        lo_i = int(np.ceil(np.float32(lo)))
+        hi_i = int(np.floor(np.float32(hi)))
+        if lo_i > hi_i or lo_i > 255 or hi_i < 0:
+            return np.zeros(img.shape[:2], np.uint8)
+        lower[c], upper[c] = max(lower[c], lo_i), min(upper[c], hi_i)
+    return cv2.inRange(img, tuple(lower), tuple(upper))

@@ -1,7 +1,8 @@
 """ROS bags in and out: ``sensor_msgs/Image`` / ``CompressedImage`` frames through ``rosbags``.
 
 Reading streams one message at a time (memory stays flat however long the bag); ROS1 ``.bag``
-files and ROS2 bag folders (sqlite3 or mcap) are both read through ``rosbags``' AnyReader.
+files are read with ``rosbags``' ROS1 reader, ROS2 bag folders (sqlite3 or mcap) with its
+AnyReader.
 Writing goes to a temporary name that is renamed onto the target when the bag is complete.
 Every problem with a bag raises :class:`lanetorch.errors.InputError` naming the file.
 """
@@ -19,10 +20,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from lanetorch.errors import InputError
@@ -99,10 +96,38 @@ def _default_typestore(path: Path):
     return _typestore("ros1" if path.suffix == ".bag" else "ros2")
 
 
+class _Ros1Reader:
+    """rosbags' ROS1 reader with AnyReader's ``deserialize``: a ROS1 bag is read without
+    importing the ROS2 reader stack (~0.1 s, mostly its YAML parser)."""
+
+    def __init__(self, path: Path, typestore):
+        from rosbags.rosbag1 import Reader
+
+        self._reader, self._typestore = Reader(path), typestore
+
+    def open(self) -> None:
+        self._reader.open()
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def deserialize(self, rawdata, msgtype: str):
+        return self._typestore.deserialize_ros1(rawdata, msgtype)
+
+    def __getattr__(self, name: str):  # connections, messages, topics, counts, times
+        return getattr(self._reader, name)
+
+
 @contextlib.contextmanager
-def _open_reader(path: Path) -> Iterator[AnyReader]:
-    """AnyReader that turns every library error into an InputError naming the file."""
-    reader = AnyReader([path], default_typestore=_default_typestore(path))
+def _open_reader(path: Path) -> Iterator:
+    """A bag reader (AnyReader's interface) that turns every library error into an
+    InputError naming the file."""
+    if path.suffix == ".bag":
+        reader = _Ros1Reader(path, _default_typestore(path))
+    else:
+        from rosbags.highlevel import AnyReader
+
+        reader = AnyReader([path], default_typestore=_default_typestore(path))
     try:
         reader.open()
     except Exception as exc:
@@ -115,11 +140,11 @@ def _open_reader(path: Path) -> Iterator[AnyReader]:
             reader.close()
 
 
-def _image_topics(reader: AnyReader) -> list[str]:
+def _image_topics(reader) -> list[str]:
     return sorted({c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES})
 
 
-def _topic_connections(reader: AnyReader, path: Path, topic: str):
+def _topic_connections(reader, path: Path, topic: str):
     want = _norm_topic(topic)
     conns = [c for c in reader.connections if _norm_topic(c.topic) == want]
     if not conns:
@@ -277,7 +302,7 @@ def bag_info(path: str | Path) -> dict:
             "topics": topics}
 
 
-def _first_image_info(reader: AnyReader, path: Path, conns, topic: str) -> dict:
+def _first_image_info(reader, path: Path, conns, topic: str) -> dict:
     where = f"{path}: topic {topic!r} message 0"
     try:
         conn, _, raw = next(reader.messages(connections=conns))
@@ -352,8 +377,13 @@ class ImageBagWriter:
         try:
             tmp = self._stack.enter_context(self._temp_target())
             if self.fmt == "ros1":
+                from rosbags.rosbag1 import Writer as Writer1
+
                 self._writer = Writer1(tmp)
             else:
+                from rosbags.rosbag2 import StoragePlugin
+                from rosbags.rosbag2 import Writer as Writer2
+
                 plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
                 self._writer = Writer2(tmp, version=9, storage_plugin=plugin)
             self._writer.open()
