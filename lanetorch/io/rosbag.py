@@ -92,18 +92,39 @@ def _bag_path(path: str | Path) -> Path:
     return path
 
 
+def _bag_typestore(connections):
+    """A typestore with the image types as a ROS1 bag defines them (Noetic's if it does
+    not)."""
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import get_types_from_msg
+
+    types: dict = {}
+    for conn in connections:
+        if conn.msgtype in IMAGE_TYPES and conn.msgdef.format == MessageDefinitionFormat.MSG \
+                and conn.msgdef.data:
+            types.update(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+    if not types:
+        return _typestore("ros1")
+    store = get_typestore(Stores.EMPTY)
+    store.register(types)
+    return store
+
+
 def _default_typestore(path: Path):
     return _typestore("ros1" if path.suffix == ".bag" else "ros2")
 
 
 class _Ros1Reader:
     """rosbags' ROS1 reader with AnyReader's ``deserialize``: a ROS1 bag is read without
-    importing the ROS2 reader stack (~0.1 s, mostly its YAML parser)."""
+    importing the ROS2 reader stack (~0.1 s, mostly its YAML parser), and its image types
+    come from the bag's own definitions, as AnyReader does, instead of the whole Noetic
+    store (~165 message classes, 0.05-0.2 s to build)."""
 
-    def __init__(self, path: Path, typestore):
+    def __init__(self, path: Path):
         from rosbags.rosbag1 import Reader
 
-        self._reader, self._typestore = Reader(path), typestore
+        self._reader = Reader(path)
+        self._typestore = None
 
     def open(self) -> None:
         self._reader.open()
@@ -112,6 +133,8 @@ class _Ros1Reader:
         self._reader.close()
 
     def deserialize(self, rawdata, msgtype: str):
+        if self._typestore is None:
+            self._typestore = _bag_typestore(self._reader.connections)
         return self._typestore.deserialize_ros1(rawdata, msgtype)
 
     def __getattr__(self, name: str):  # connections, messages, topics, counts, times
@@ -123,7 +146,7 @@ def _open_reader(path: Path) -> Iterator:
     """A bag reader (AnyReader's interface) that turns every library error into an
     InputError naming the file."""
     if path.suffix == ".bag":
-        reader = _Ros1Reader(path, _default_typestore(path))
+        reader = _Ros1Reader(path)
     else:
         from rosbags.highlevel import AnyReader
 
