@@ -333,3 +333,15 @@ def test_debian_rosbag_reads_our_ros1_bag(tmp_path):
     for i, row in enumerate(rows):
         assert row == ["/camera/image_raw", str(1_700_000_000_250_000_000 + i * 100_000_000),
                        "cam0", "bgr8", "328", "118", str(328 * 3), str(328 * 3 * 118)]
+
+
+def test_ros1_image_definitions_match_noetic():
+    # the small ROS1 store must give the md5 sums and definitions that ROS tools check
+    from rosbags.typesys import Stores, get_typestore
+
+    from lanetorch.io.rosbag import COMPRESSED_TYPE, IMAGE_TYPE, _typestore
+
+    ours, noetic = _typestore("ros1"), get_typestore(Stores.ROS1_NOETIC)
+    for name in (IMAGE_TYPE, COMPRESSED_TYPE, "std_msgs/msg/Header"):
+        assert ours.generate_msgdef(name) == noetic.generate_msgdef(name)
+    assert ours.generate_msgdef(IMAGE_TYPE)[1] == "060021388200f6f0f447d0fcd9c64743"

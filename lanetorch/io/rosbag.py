@@ -56,11 +56,33 @@ _BAYER_LAYOUT = {"rggb": (2, 1, 1, 0), "bggr": (0, 1, 1, 2), "gbrg": (1, 0, 2, 1
 _TYPESTORES: dict[str, object] = {}
 
 
+# The ROS1 definitions of the image messages, as Noetic ships them (the same text gives the
+# same md5 sums: 060021388200f6f0f447d0fcd9c64743 for Image); a store of just these takes
+# milliseconds to build, Noetic's whole store (~165 message classes) up to 0.2 s.
+_ROS1_HEADER_DEF = "MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n"
+_ROS1_SEPARATOR = "=" * 80 + "\n"
+_ROS1_DEFS = {
+    IMAGE_TYPE: "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
+                "uint8 is_bigendian\nuint32 step\nuint8[] data\n",
+    COMPRESSED_TYPE: "std_msgs/Header header\nstring format\nuint8[] data\n",
+}
+
+
 def _typestore(fmt: str):
-    """The Noetic typestore for ROS1, Humble for ROS2 (both cached: building one is slow)."""
+    """ROS1: a store of the image messages (and Header, Time); ROS2: Humble's. Cached."""
     if fmt not in _TYPESTORES:
-        _TYPESTORES[fmt] = get_typestore(Stores.ROS1_NOETIC if fmt == "ros1"
-                                         else Stores.ROS2_HUMBLE)
+        if fmt == "ros1":
+            from rosbags.typesys import get_types_from_msg
+
+            types: dict = {}
+            for name, text in _ROS1_DEFS.items():
+                types.update(get_types_from_msg(text + _ROS1_SEPARATOR + _ROS1_HEADER_DEF,
+                                                name))
+            store = get_typestore(Stores.EMPTY)
+            store.register(types)
+            _TYPESTORES[fmt] = store
+        else:
+            _TYPESTORES[fmt] = get_typestore(Stores.ROS2_HUMBLE)
     return _TYPESTORES[fmt]
 
 
@@ -93,8 +115,8 @@ def _bag_path(path: str | Path) -> Path:
 
 
 def _bag_typestore(connections):
-    """A typestore with the image types as a ROS1 bag defines them (Noetic's if it does
-    not)."""
+    """A typestore with the image types as a ROS1 bag defines them (the standard ones if
+    it does not)."""
     from rosbags.interfaces import MessageDefinitionFormat
     from rosbags.typesys import get_types_from_msg
 
@@ -117,8 +139,7 @@ def _default_typestore(path: Path):
 class _Ros1Reader:
     """rosbags' ROS1 reader with AnyReader's ``deserialize``: a ROS1 bag is read without
     importing the ROS2 reader stack (~0.1 s, mostly its YAML parser), and its image types
-    come from the bag's own definitions, as AnyReader does, instead of the whole Noetic
-    store (~165 message classes, 0.05-0.2 s to build)."""
+    come from the bag's own definitions, as AnyReader does."""
 
     def __init__(self, path: Path):
         from rosbags.rosbag1 import Reader
