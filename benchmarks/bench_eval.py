@@ -7,12 +7,14 @@ Checkpoints tried:
 
 * the shipped presets ``highway`` (KITTI camera) and ``gem`` (simulator camera) with
   ``--resize``: other cameras, so their bird's-eye geometry does not fit these frames;
-* ``label-geometry``: the ``highway`` preset with its four perspective points moved onto
+* ``label-geometry``: the ``highway-handset`` preset (the assignment's thresholds) with its
+  four perspective points moved onto
   the median ego lanes of labelled frames (at a row near the bottom and at the highest
   row, down to 55 % of the height, where half the frames still have both ego lanes),
   the ROI set to the road rows and the lane width set to 3.5 m. On CULane the points come
   from frames 0-29 and the scores from frames 30-59 only; on TuSimple the 6 frames are
-  both (in-sample). Thresholds and everything else stay the assignment's;
+  both (in-sample). Thresholds, lane bases (the highest histogram peak of each half) and
+  everything else stay the assignment's;
 * ``checkpoints/culane.json`` (the fitter's) when it exists, scored on CULane frames 30-59.
 
 Needs ``../shared/data`` (skips the sets that are absent).
@@ -67,7 +69,8 @@ def label_geometry_checkpoint(frames, image_size, name: str, out: Path) -> Path:
     left, right = np.median(lefts, axis=0), np.median(rights, axis=0)
     src = np.array([[left[0], rows[0]], [right[0], rows[0]], [right[1], rows[1]],
                     [left[1], rows[1]]])
-    d = load_preset("highway").to_json()
+    # the hand-set preset: the assignment's thresholds, not those fitted to synthetic frames
+    d = load_preset("highway-handset").to_json()
     dst = np.asarray(d["dst_points"], dtype=np.float32)
     top = max(0.0, rows[1] - 0.02 * h)
     d.update(name=name, image_size=[w, h], src_points=src.tolist(), camera=None,
@@ -76,6 +79,10 @@ def label_geometry_checkpoint(frames, image_size, name: str, out: Path) -> Path:
              metres_per_pixel=[LANE_WIDTH_M / float(dst[1, 0] - dst[0, 0]),
                                d["metres_per_pixel"][1]],
              notes="perspective points on the median labelled ego lanes (bench_eval.py)")
+    # the assignment's lane bases, the highest histogram peak of each half: on CULane
+    # the colour band fills half the bird's-eye view, and the nearest-peak rule for dashed
+    # ego lanes (base_peak_share 0.1) then starts both searches in the middle
+    d["line_fit"]["base_peak_share"] = 1.0
     path = out / f"{name}.json"
     from_json(d, name).save(path)
     return path
