@@ -3,7 +3,8 @@
 Generates the bag into a temporary folder from a few real frames, then measures, each in a
 fresh process, the peak resident memory of (1) writing it, (2) reading every frame through
 ``iter_bag_images`` and, with ``--detect``, (3) the whole ``lanetorch detect --preset highway``
-run on it (all four outputs, about 15 GB of them; CPU: roughly 10 frames/s).
+run on it (all four outputs, about 15 GB of them), whose peak is the detecting process's plus
+its writer process's.
 Prints the peaks; exits non-zero when one is over the limit (default 1 GiB).
 
     .venv/bin/python benchmarks/bench_bag_memory.py                # write + read
@@ -74,7 +75,10 @@ def phase_detect(bag: Path, out: Path, batch_size: str) -> dict:
                "--batch-size", batch_size])
     if rc != 0:
         raise SystemExit(f"detect failed with exit code {rc}")
-    return {"seconds": time.perf_counter() - start, "rc": rc, "peak_rss_mib": peak_rss_mib()}
+    writer = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    # the outputs are written by a second process: its peak counts too
+    return {"seconds": time.perf_counter() - start, "rc": rc, "peak_rss_mib": peak_rss_mib(),
+            "writer_peak_rss_mib": writer}
 
 
 def child(args: list[str]) -> dict:
@@ -125,8 +129,12 @@ def main() -> int:
     worst = 0.0
     for name, r in results.items():
         rate = f"{a.frames / r['seconds']:.0f} frames/s" if r["seconds"] else ""
-        print(f"{name:7s} peak RSS {r['peak_rss_mib']:7.1f} MiB  {r['seconds']:7.1f} s  {rate}")
-        worst = max(worst, r["peak_rss_mib"])
+        total = r["peak_rss_mib"] + r.get("writer_peak_rss_mib", 0.0)
+        split = f" (+ writer process {r['writer_peak_rss_mib']:.0f} MiB = {total:.0f})" \
+            if "writer_peak_rss_mib" in r else ""
+        print(f"{name:7s} peak RSS {r['peak_rss_mib']:7.1f} MiB{split}  {r['seconds']:7.1f} s  "
+              f"{rate}")
+        worst = max(worst, total)
     ok = worst < a.limit_mib
     print(f"peak RSS {worst:.1f} MiB / limit {a.limit_mib:.0f} MiB: {'OK' if ok else 'OVER'}"
           f" (ratio {worst / a.limit_mib:.2f})")
