@@ -31,7 +31,12 @@ from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
 from lanetorch.io import bag_outputs
 from lanetorch.io.atomic import atomic_write_text
-from lanetorch.io.bag_outputs import OUTPUT_FILES, BagOutputs, WriterProcess
+from lanetorch.io.bag_outputs import (
+    OUTPUT_FILES,
+    WRITER_UNAVAILABLE,
+    BagOutputs,
+    WriterProcess,
+)
 from lanetorch.io.progress import Progress
 from lanetorch.io.rosbag import DEFAULT_TOPIC, BagFrame, BagImages
 
@@ -229,7 +234,7 @@ def _process(job: BagJob, show_progress: bool | None) -> tuple[int, int]:
     with contextlib.ExitStack() as stack:
         try:  # started first: its start-up overlaps with opening the bag
             writer: WriterProcess | bool = stack.enter_context(WriterProcess())
-        except OSError:
+        except WRITER_UNAVAILABLE:
             writer = False  # no second process here: write from a thread
         return _process_with(job, show_progress, writer)
 

@@ -144,3 +144,18 @@ def test_the_callers_script_is_not_run_again(tmp_path):
                    cwd=tmp_path)
     assert runs.read_text() == "run\n"
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(OUTPUT_FILES)
+
+
+def test_where_no_process_can_start_a_thread_writes_the_same_files(tmp_path, monkeypatch):
+    import lanetorch.io.bag_outputs as bag_outputs
+
+    def refuse(*args, **kwargs):
+        raise OSError("no fork here")
+
+    monkeypatch.setattr(bag_outputs.subprocess, "Popen", refuse)
+    with BagOutputs(tmp_path, 10.0, *SHAPES) as outputs:
+        assert outputs._thread is not None
+        for i in range(5):
+            outputs.write(*_pictures(i), json.dumps({"frame": i}), i + 1, "cam", i + 1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(OUTPUT_FILES)
+    assert len((tmp_path / "lanes.jsonl").read_text().splitlines()) == 5

@@ -54,6 +54,10 @@ RING_BYTES = 64 * 2**20
 MIN_SLOTS, MAX_SLOTS = 4, 32
 # how long to wait for the writer before checking that it is still alive
 POLL_S = 1.0
+# what starting a writer process raises where it cannot be done (no fork/exec, no fd
+# passing: Windows has neither pass_fds nor socket.send_fds); the outputs then come
+# from a thread
+WRITER_UNAVAILABLE = (OSError, ValueError, AttributeError)
 
 
 class OutputError(RuntimeError):
@@ -219,7 +223,7 @@ class WriterProcess:
     building the detector. Hand it to :class:`BagOutputs`; if it is never handed over,
     leaving the ``with`` block stops it.
 
-    Raises OSError where no process can be started.
+    Raises one of :data:`WRITER_UNAVAILABLE` where no process can be started.
     """
 
     def __init__(self):
@@ -334,7 +338,7 @@ class BagOutputs:
             try:
                 self._start_process()
                 return self
-            except OSError:  # no process can be started here: write from a thread
+            except WRITER_UNAVAILABLE:  # no writer process here: write from a thread
                 self._cleanup_process()
         from lanetorch.io.background import BackgroundWriter
 
