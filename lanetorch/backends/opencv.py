@@ -248,7 +248,7 @@ class _BilinearTaps:
     ``grid_sample(align_corners=True)``; evaluated only at the requested positions."""
 
     def __init__(self, xs: np.ndarray, ys: np.ndarray, size: tuple[int, int]):
-        w, h = size  # the image is padded with a zero border standing for all outside
+        w, h = size
         xs = np.clip(xs, -2.0, w + 1.0)
         ys = np.clip(ys, -2.0, h + 1.0)
         x0, y0 = np.floor(xs), np.floor(ys)
@@ -256,18 +256,17 @@ class _BilinearTaps:
         index, weight = [], []
         for dy, dx, wt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)),
                            (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
-            iy = np.clip(y0 + dy + 1, 0, h + 1).astype(np.int64)
-            ix = np.clip(x0 + dx + 1, 0, w + 1).astype(np.int64)
-            index.append(iy * (w + 2) + ix)
-            weight.append(wt)
+            iy, ix = y0 + dy, x0 + dx
+            inside = (iy >= 0) & (iy < h) & (ix >= 0) & (ix < w)
+            # a tap outside the image reads pixel 0 with weight 0: it adds exactly 0, as
+            # the zero padding of grid_sample does
+            index.append(np.where(inside, iy * w + ix, 0).astype(np.int64))
+            weight.append(np.where(inside, wt, 0.0))
         # (N, 4): the four taps of a position side by side, gathered in one go
         self.index, self.weight = np.stack(index, axis=1), np.stack(weight, axis=1)
 
-        self._padded = np.zeros((h + 2, w + 2), np.uint8)
-
     def sample(self, image: np.ndarray, where: np.ndarray) -> np.ndarray:
-        self._padded[1:-1, 1:-1] = image
-        flat = self._padded.ravel()
+        flat = np.ascontiguousarray(image).ravel()
         taps = self.weight[where] * flat[self.index[where]]
         return ((taps[:, 0] + taps[:, 1]) + taps[:, 2]) + taps[:, 3]  # left to right
 
@@ -295,14 +294,26 @@ def _lab_b_255(bgr: np.ndarray) -> np.ndarray:
 
 def _least_strength(peak: np.float32, level: np.float32) -> np.float32:
     """The least float32 ``s >= 0`` with ``255 * s / peak >= level`` in float32 arithmetic
-    (inf if none): ``q(s)`` is monotone, so bisect on the float32 bit patterns, which
-    order non-negative floats."""
+    (inf if none). ``q(s)`` is monotone in ``s`` and non-negative float32 values are
+    ordered like their bit patterns: start from the real-number answer and step to the
+    exact one (a few ulps), or bisect on the bit patterns if that does not settle."""
     def q(bits: int) -> np.float32:
         return np.float32(np.uint32(bits).view(np.float32) * np.float32(255.0)) / peak
 
-    lo, hi = 0, int(np.float32(np.inf).view(np.uint32))  # q(inf) = inf >= any level
-    if q(lo) >= level:
+    inf_bits = int(np.float32(np.inf).view(np.uint32))  # q(inf) = inf >= any level
+    if q(0) >= level:
         return np.float32(0.0)
+    with np.errstate(over="ignore"):
+        guess = np.float32(level) * peak / np.float32(255.0)
+    bits = min(int(np.float32(guess).view(np.uint32)), inf_bits)
+    for _ in range(16):  # the answer is the first bits with q(bits) >= level
+        if q(bits) >= level:
+            if bits == 0 or q(bits - 1) < level:
+                return np.uint32(bits).view(np.float32)
+            bits -= 1
+        else:
+            bits += 1
+    lo, hi = 0, inf_bits
     while hi - lo > 1:  # q(lo) < level <= q(hi)
         mid = (lo + hi) // 2
         if q(mid) >= level:

@@ -116,9 +116,10 @@ def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
     out = cv2.cvtColor(binary_bev.astype(np.uint8) * np.uint8(255), cv2.COLOR_GRAY2BGR,
                        dst=out)
     fit = result.fit
+    pixels = out.reshape(-1, 3)  # flat indices: one gather instead of two
     for line, color in ((fit.left, LEFT_BGR), (fit.right, RIGHT_BGR)):
         if line is not None:
-            out[line.ys, line.xs] = color
+            pixels[line.ys.astype(np.intp) * wb + line.xs] = color
     for x0, y0, x1, y1 in fit.windows:
         cv2.rectangle(out, (x0, y0), (x1, y1), WINDOW_BGR, 1)
     for coeffs in (result.left, result.right):
