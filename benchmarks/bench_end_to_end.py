@@ -214,8 +214,8 @@ def main(argv=None) -> int:
                            a.frames)
     print(f"end to end (bag in -> annotated bag + annotated.mp4 + birdseye.mp4 + lanes.jsonl), "
           f"1242x375 bgr8, {THREADS} threads, {a.rounds} alternating rounds")
-    print(f"{'contestant':10s} {'frames':>6s} {'frames/s (median)':>18s} {'rounds':>22s} "
-          f"{'CPU ms/frame (detect + writer)':>31s} {'peak RSS MiB':>13s}")
+    print(f"{'contestant':10s} {'frames':>6s} {'frames/s (median)':>18s} "
+          f"{'CPU ms/frame (detect + writer)':>31s} {'peak RSS MiB':>13s}  rounds, frames/s")
     # CPU: from the command's start (the writer: its whole life); peak RSS: of the process
     summary = {}
     for name, rs in runs.items():
@@ -229,9 +229,8 @@ def main(argv=None) -> int:
                          "cpu_ms_per_frame": cpu, "writer_cpu_ms_per_frame": wcpu,
                          "peak_rss_mib": rss, "writer_peak_rss_mib": wrss,
                          "outputs": rs[0]["outputs"]}
-        print(f"{name:10s} {rs[0]['frames']:6d} {med:18.1f} "
-              f"{' '.join(f'{x:.1f}' for x in fps):>22s} {f'{cpu:.1f} + {wcpu:.1f}':>31s} "
-              f"{f'{rss:.0f} + {wrss:.0f}':>13s}")
+        print(f"{name:10s} {rs[0]['frames']:6d} {med:18.1f} {f'{cpu:.1f} + {wcpu:.1f}':>31s} "
+              f"{f'{rss:.0f} + {wrss:.0f}':>13s}  {' '.join(f'{x:.1f}' for x in fps)}")
     print(f"outputs: {', '.join(runs[contestants[0]][0]['outputs'])}")
     if "opencv" in summary and "reference" in summary:
         ratio = summary["opencv"]["fps_median"] / summary["reference"]["fps_median"]
