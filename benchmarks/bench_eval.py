@@ -83,6 +83,7 @@ def label_geometry_checkpoint(frames, image_size, name: str, out: Path) -> Path:
     # the colour band fills half the bird's-eye view, and the nearest-peak rule for dashed
     # ego lanes (base_peak_share 0.1) then starts both searches in the middle
     d["line_fit"]["base_peak_share"] = 1.0
+    d["line_fit"]["couple_windows"] = False  # and the assignment's windows
     path = out / f"{name}.json"
     from_json(d, name).save(path)
     return path

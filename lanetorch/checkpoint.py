@@ -94,6 +94,9 @@ class LineFitParams:
     # lane bases: the histogram peak nearest the centre among those reaching this share of
     # the side's highest; 1.0 is the assignment's highest peak per half
     base_peak_share: float = 1.0
+    # a sliding window without enough pixels moves as the other lane's window of its row
+    # did (lanes are parallel) instead of staying put; False is the assignment's
+    couple_windows: bool = False
 
 
 @dataclass

@@ -107,3 +107,32 @@ def test_unable_message_printed_once_per_run_of_failures(capsys):
     blank = np.zeros((480, 640, 3), np.uint8)
     det.process([blank, blank, blank])
     assert capsys.readouterr().err.count(UNABLE) == 1
+
+
+def test_coupled_windows_follow_a_dashed_lane_round_a_bend():
+    # a bend to the right, 200 px over the bird's-eye height: a solid right line and a
+    # dashed left line 160 px inside it, 40 px dashes every 200 px (most windows of the
+    # left search hold no paint), as on the generator's highway drives that failed
+    k = 200 / 599**2  # x = base + k (599 - y)^2
+    right = [k, -2 * 599 * k, 280 + 599**2 * k]
+    left = [k, -2 * 599 * k, 120 + 599**2 * k]
+    img = draw([right]) | draw_dashes(left, every_px=200, length_px=40)
+    ys = np.arange(0, BEV[1], 50)
+
+    def left_error(couple: bool) -> float:
+        fit = sliding_window_fit(img, LineFitParams(couple_windows=couple))
+        assert fit.left is not None
+        return float(np.abs(np.polyval(fit.left.coeffs, ys) - np.polyval(left, ys)).max())
+
+    assert left_error(True) < 3.0  # the windows follow the solid line's bend
+    assert left_error(False) > 10.0  # the assignment's windows go straight on
+
+
+def draw_dashes(coeffs, every_px: int, length_px: int, size=BEV, thickness=6):
+    w, h = size
+    img = np.zeros((h, w), np.uint8)
+    ys = np.arange(h)
+    pts = np.c_[np.polyval(coeffs, ys), ys].round().astype(np.int32)
+    for start in range(h - length_px, 0, -every_px):  # a dash at the bottom, then up
+        cv2.polylines(img, [pts[start:start + length_px]], False, 1, thickness)
+    return img

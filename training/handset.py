@@ -28,7 +28,8 @@ def highway() -> Checkpoint:
     bev = SCENARIOS["highway"].bev
     # +-6 m of road holds the neighbour lanes: a solid line one lane out must not win the
     # histogram over a dashed ego line
-    lf = LineFitParams(base_peak_share=0.1)
+    # windows coupled across lanes: a dashed ego line on a curve is followed between dashes
+    lf = LineFitParams(base_peak_share=0.1, couple_windows=True)
     return from_camera("highway-handset", (w, h), bev.bev_size, bev.metres_per_pixel,
                        bev.z_near_m, camera, line_fit=lf,
                        thresholds=Thresholds(), roi=roi,
@@ -52,7 +53,7 @@ def gem() -> Checkpoint:
                     color=Band(100.0, 255.0, enabled=False),
                     white_l=Band(170.0, 255.0, enabled=True),
                     yellow_h=Band(22.0, 34.0, enabled=True), yellow_s_min=100.0)
-    lf = LineFitParams(lane_width_m=(2.5, 5.5), base_peak_share=0.1)
+    lf = LineFitParams(lane_width_m=(2.5, 5.5), base_peak_share=0.1, couple_windows=True)
     bev = SCENARIOS["gem"].bev
     return from_camera("gem-handset", (w, h), bev.bev_size, bev.metres_per_pixel,
                        bev.z_near_m, camera,
@@ -72,7 +73,8 @@ def culane() -> Checkpoint:
     z_near = camera.pop("z_near_m")
     return from_camera("culane-handset", moved.image_size, (300, moved.bev_size[1]),
                        moved.metres_per_pixel, z_near, camera, thresholds=moved.thresholds,
-                       roi=moved.roi, line_fit=LineFitParams(base_peak_share=1.0),
+                       roi=moved.roi,
+                       line_fit=LineFitParams(base_peak_share=1.0, couple_windows=True),
                        notes="the highway hand-set start adapted to 1640x590 (CULane)")
 
 

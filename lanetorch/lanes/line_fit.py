@@ -139,6 +139,7 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
         y0 = int(round(h - (i + 1) * win_h))
         r0, r1 = np.searchsorted(ys, (y0, y1))  # the pixels of rows y0 .. y1 - 1
         row_xs = xs[r0:r1]
+        moved: list[int | None] = [None, None]
         for side in (0, 1):
             x0, x1 = int(current[side] - margin), int(current[side] + margin)
             windows.append((x0, y0, x1, y1))
@@ -148,8 +149,15 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
                 gap = current[1] - centre if side == 0 else centre - current[0]
                 if gap < min_separation_px:
                     continue
+                moved[side] = centre - current[side]
                 current[side] = centre
             found[side].append(idx)
+        if params.couple_windows:
+            # lanes are parallel: a window with too few pixels (a gap between dashes)
+            # follows the other lane's window up the curve instead of going straight on
+            for side in (0, 1):
+                if moved[side] is None and moved[1 - side] is not None:
+                    current[side] += moved[1 - side]
     lines = []
     for side in (0, 1):
         idx = np.concatenate(found[side]) if found[side] else np.empty(0, int)
