@@ -28,6 +28,19 @@ from lanetorch.io.rosbag import BagImages
 SHAPES = ((48, 80, 3), (40, 24, 3))
 
 
+@pytest.fixture(autouse=True)
+def no_hang():
+    """A deadlock between the two processes fails the test instead of stopping CI."""
+    def hung(signum, frame):
+        raise TimeoutError("bag outputs test hung")
+
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(120)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
 def _pictures(i: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(i)
     return (rng.integers(0, 255, SHAPES[0], dtype=np.uint8),
@@ -104,7 +117,8 @@ def test_a_killed_writer_is_reported_and_leaves_nothing(tmp_path):
 
 
 def test_a_failure_in_the_writer_names_the_folder_and_the_problem(tmp_path):
-    # fps 0: OpenCV cannot open the video writer, in the writer process
+    # fps 0: OpenCV cannot open the video writer, on the writer's video thread, while the
+    # other thread has taken every slot (this once hung: the slots never came back)
     with pytest.raises(OutputError, match=rf"{tmp_path.name}.*cannot open a video writer"):
         with BagOutputs(tmp_path, 0.0, *SHAPES) as outputs:
             for i in range(100):

@@ -121,8 +121,8 @@ class _VideoThread:
     releases the GIL) while the bag messages are written: the writer can use both cores
     when the detector is done or waiting. ``done(slot)`` is called after each slot."""
 
-    def __init__(self, files: _Files, done):
-        self._files, self._done = files, done
+    def __init__(self, files: _Files, done, failed):
+        self._files, self._done, self._failed = files, done, failed
         self._queue: queue.Queue = queue.Queue()
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._work, name="lanetorch-videos",
@@ -137,6 +137,9 @@ class _VideoThread:
                     self._done(slot)
                 except BaseException as exc:  # raised again in the writer's loop
                     self._error = exc
+                    # and reported now: the detecting process may be waiting for a slot
+                    # that this thread will never hand back
+                    self._failed(exc)
 
     def check(self) -> None:
         if self._error is not None:
@@ -169,6 +172,10 @@ class _SlotTracker:
     def send(self, msg: tuple) -> None:
         with self._lock:
             self.conn.send(msg)
+
+    def failed(self, exc: BaseException) -> None:
+        with contextlib.suppress(Exception):
+            self.send(("error", f"{type(exc).__name__}: {exc}"))
 
     def start(self, slot: int) -> None:
         with self._lock:
@@ -286,7 +293,8 @@ def _writer_main(sock: socket.socket) -> None:
     slots = _SlotTracker(conn)
     try:
         views = _slot_views(buf, shapes, n_slots)
-        with _Files(Path(out_dir), fps) as files, _VideoThread(files, slots.done) as videos:
+        with _Files(Path(out_dir), fps) as files, \
+                _VideoThread(files, slots.done, slots.failed) as videos:
             slots.send(("ready",))
             while True:
                 msg = conn.recv()
@@ -305,8 +313,7 @@ def _writer_main(sock: socket.socket) -> None:
     except (_Aborted, EOFError, ConnectionError):
         pass  # aborted, or the detecting process is gone: the temporary files are removed
     except BaseException as exc:
-        with contextlib.suppress(Exception):
-            slots.send(("error", f"{type(exc).__name__}: {exc}"))
+        slots.failed(exc)
 
 
 class BagOutputs:
