@@ -173,3 +173,13 @@ def test_where_no_process_can_start_a_thread_writes_the_same_files(tmp_path, mon
             outputs.write(*_pictures(i), json.dumps({"frame": i}), i + 1, "cam", i + 1)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(OUTPUT_FILES)
     assert len((tmp_path / "lanes.jsonl").read_text().splitlines()) == 5
+
+
+def test_a_frozen_app_writes_from_a_thread(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "frozen", True, raising=False)
+    with pytest.raises(OSError, match="frozen"):
+        WriterProcess()
+    with BagOutputs(tmp_path, 10.0, *SHAPES) as outputs:
+        assert outputs._thread is not None
+        outputs.write(*_pictures(0), "{}", 1, "cam", 1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(OUTPUT_FILES)

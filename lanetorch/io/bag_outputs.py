@@ -234,6 +234,9 @@ class WriterProcess:
     """
 
     def __init__(self):
+        if getattr(sys, "frozen", False):
+            # a bundled app's executable is the app itself, not a Python to run -m with
+            raise OSError("a frozen interpreter cannot start the writer process")
         ours, theirs = socket.socketpair()
         try:
             self.proc: subprocess.Popen | None = subprocess.Popen(
