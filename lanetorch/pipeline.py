@@ -31,8 +31,10 @@ class FrameResult:
     (``binary_bev``, (Hb, Wb) uint8 0/1) and, built on first access, the lane ``record``
     and the pictures ``annotated_bgr`` (the input frame's size) and ``birdseye_bgr``.
 
-    Building the record and pictures lazily lets a writer thread make them while the
-    detector goes on with the next frames; each is built once.
+    Each is built once, when first asked for: callers that need only the record
+    (evaluation, fitting) skip the drawing, and a bag run draws straight into its writer's
+    shared memory (:meth:`draw`). The pictures are drawn from the frame that was passed
+    in, so it must not be changed before they are built.
     """
 
     def __init__(self, frame_bgr: np.ndarray, input_size: tuple[int, int],
