@@ -51,13 +51,24 @@ class Band:
 
 @dataclass
 class Thresholds:
-    """Gradient and colour threshold parameters.
+    """Gradient, marking-width and colour threshold parameters.
 
     ``gradient_mode``: ``"magnitude"`` (Sobel x and y), ``"x"`` (Sobel x only) or
     ``"direction"`` (the magnitude band AND a direction band in radians).
+    ``gradient_scale``: ``"frame_max"`` (the assignment's ``255 * g / max(g)`` per frame)
+    or ``"relative"`` (the edge's step in percent of the local grey level plus
+    ``dark_offset``: the same for a marking in sun and in shade, whatever else the frame
+    holds). ``marking``: the band on the marking-width filter
+    (:mod:`lanetorch.threshold.marking`, percent contrast of a stripe of
+    ``marking_width_m`` against the road ``marking_side_m`` either side of it).
     """
     gradient: Band = field(default_factory=lambda: Band(25.0, 100.0))
     gradient_mode: str = "magnitude"
+    gradient_scale: str = "frame_max"
+    marking: Band = field(default_factory=lambda: Band(30.0, 255.0, enabled=False))
+    marking_width_m: tuple[float, float] = (0.08, 0.35)
+    marking_side_m: float = 0.25
+    dark_offset: float = 20.0  # grey levels added to the local level of relative measures
     direction_rad: Band = field(default_factory=lambda: Band(0.7, 1.3, enabled=False))
     sobel_kernel: int = 3
     color: Band = field(default_factory=lambda: Band(100.0, 255.0))
@@ -72,9 +83,13 @@ class Thresholds:
 
 @dataclass
 class Morphology:
-    """Noise removal on the combined binary: opening then small-blob removal."""
+    """Noise removal on the combined binary: opening then small-blob removal; in the
+    bird's-eye view, pixels in runs along the road shorter than ``bev_min_length_m`` are
+    dropped (a vertical opening: paint and kerbs run along the road, grass, gravel and
+    the edges of shadows across it do not)."""
     open_kernel_px: int = 0
     min_blob_px: int = 0
+    bev_min_length_m: float = 0.0
 
 
 @dataclass
@@ -97,6 +112,13 @@ class LineFitParams:
     # a sliding window without enough pixels moves as the other lane's window of its row
     # did (lanes are parallel) instead of staying put; False is the assignment's
     couple_windows: bool = False
+    # a fresh search tries up to this many histogram peaks per side, nearest the centre
+    # first, and keeps the first pair that passes the checks; 1 is the assignment's
+    base_candidates: int = 1
+    # the parallel check allows the width to grow or shrink linearly with distance as far
+    # as a pitch error this large would make it (the road's slope and the car's pitch move
+    # a real camera's horizon by a degree or more); 0: the plain spread test
+    max_pitch_error_rad: float = 0.0
 
 
 @dataclass
@@ -273,6 +295,17 @@ def from_json(data: Any, source: str = "<checkpoint>") -> Checkpoint:
     if thresholds.gradient_mode not in ("magnitude", "x", "direction"):
         raise _fail(source, "thresholds.gradient_mode",
                     f"expected magnitude, x or direction, got {thresholds.gradient_mode!r}")
+    if thresholds.gradient_scale not in ("frame_max", "relative"):
+        raise _fail(source, "thresholds.gradient_scale",
+                    f"expected frame_max or relative, got {thresholds.gradient_scale!r}")
+    lo_m, hi_m = thresholds.marking_width_m
+    if not 0.0 <= lo_m < hi_m <= 2.0:
+        raise _fail(source, "thresholds.marking_width_m",
+                    f"expected 0 <= narrowest < widest <= 2 m, got {[lo_m, hi_m]}")
+    if not 0.0 < thresholds.marking_side_m <= 5.0:
+        raise _fail(source, "thresholds.marking_side_m", "expected (0, 5] m")
+    if not 0.0 < thresholds.dark_offset <= 255.0:
+        raise _fail(source, "thresholds.dark_offset", "expected (0, 255] grey levels")
     if thresholds.color_space not in ("hls", "hsv", "lab"):
         raise _fail(source, "thresholds.color_space",
                     f"expected hls, hsv or lab, got {thresholds.color_space!r}")

@@ -24,6 +24,9 @@ from lanetorch.output.annotate import annotate_frame, birdseye_picture
 from lanetorch.output.records import frame_record
 
 UNABLE = "unable to detect lanes"
+# frames this many pixels off the checkpoint's size in each axis are the same camera
+# through an encoder's rounding: padded or cropped, not refused
+ENCODER_SLACK_PX = 2
 
 
 class FrameResult:
@@ -38,9 +41,13 @@ class FrameResult:
     """
 
     def __init__(self, frame_bgr: np.ndarray, input_size: tuple[int, int],
-                 track: TrackResult, binary_bev: np.ndarray, ckpt: Checkpoint):
+                 track: TrackResult, binary_bev: np.ndarray, ckpt: Checkpoint,
+                 padded: bool = False):
         self.track, self.binary_bev = track, binary_bev
         self._frame, self._input_size, self._ckpt = frame_bgr, tuple(input_size), ckpt
+        # the input differed from the checkpoint's size by a row or column, cut off or
+        # added at the bottom / right: pixel coordinates are the input's as they are
+        self._padded = padded
         self._record: dict | None = None
         self._annotated: np.ndarray | None = None
         self._birdseye: np.ndarray | None = None
@@ -52,7 +59,27 @@ class FrameResult:
     def _input_scale(self) -> tuple[float, float] | None:
         w0, h0 = self._input_size
         w, h = self._ckpt.image_size
-        return None if (w0, h0) == (w, h) else (w0 / w, h0 / h)
+        return None if (w0, h0) == (w, h) or self._padded else (w0 / w, h0 / h)
+
+    def _to_input(self, picture: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """A picture at the checkpoint's size back at the input's: cropped or padded at
+        the bottom / right (``--pad`` inputs) or resized (``--resize``)."""
+        w0, h0 = self._input_size
+        if picture.shape[:2] == (h0, w0):
+            if out is not None:
+                out[:] = picture
+                return out
+            return picture
+        if not self._padded:
+            return cv2.resize(picture, (w0, h0), dst=out, interpolation=cv2.INTER_LINEAR)
+        dst = out if out is not None else np.empty((h0, w0, 3), np.uint8)
+        h, w = picture.shape[:2]
+        dst[:min(h, h0), :min(w, w0)] = picture[:h0, :w0]
+        if h0 > h:
+            dst[h:] = dst[h - 1:h]
+        if w0 > w:
+            dst[:, w:] = dst[:, w - 1:w]
+        return dst
 
     @property
     def record(self) -> dict:
@@ -72,23 +99,19 @@ class FrameResult:
     def draw(self, annotated_out: np.ndarray, birdseye_out: np.ndarray) -> None:
         """Draw the two pictures into the given (H, W, 3) uint8 arrays (e.g. the slots
         of an output ring), which then stand for ``annotated_bgr`` and ``birdseye_bgr``."""
-        if self._input_scale() is None:
+        if tuple(self._input_size) == tuple(self._ckpt.image_size):
             self._annotated = annotate_frame(self._frame, self.track, self._ckpt,
                                              out=annotated_out)
         else:
             small = annotate_frame(self._frame, self.track, self._ckpt)
-            self._annotated = cv2.resize(small, self._input_size, dst=annotated_out,
-                                         interpolation=cv2.INTER_LINEAR)
+            self._annotated = self._to_input(small, annotated_out)
         self._birdseye = birdseye_picture(self.binary_bev, self.track, out=birdseye_out)
 
     @property
     def annotated_bgr(self) -> np.ndarray:
         if self._annotated is None:
-            annotated = annotate_frame(self._frame, self.track, self._ckpt)
-            if self._input_scale() is not None:
-                annotated = cv2.resize(annotated, self._input_size,
-                                       interpolation=cv2.INTER_LINEAR)
-            self._annotated = annotated
+            self._annotated = self._to_input(annotate_frame(self._frame, self.track,
+                                                            self._ckpt))
         return self._annotated
 
     @property
@@ -121,10 +144,15 @@ class TorchBackend:
     @torch.no_grad()
     def binary_bev(self, frames_bgr: list[np.ndarray]) -> np.ndarray:
         from lanetorch.io.frames import bgr_to_tensor
+        from lanetorch.threshold.morphology import bev_length_filter, bev_length_px
 
         rgb = self.condition(bgr_to_tensor(frames_bgr))
         bev = self.perspective(self.binary(rgb, "hard"))
-        return (bev[:, 0] >= 0.5).to(torch.uint8).numpy()
+        out = (bev[:, 0] >= 0.5).to(torch.uint8).numpy()
+        k = bev_length_px(self.ckpt)
+        if k > 1:
+            out = np.stack([bev_length_filter(np.ascontiguousarray(m), k) for m in out])
+        return out
 
 
 def make_backend(name: str, ckpt: Checkpoint):
@@ -154,42 +182,62 @@ class LaneDetector:
         self.ckpt = ckpt
         self.backend = make_backend(backend, ckpt)
         self.resize, self.undistort, self.quiet = resize, undistort, quiet
-        self.tracker = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel)
+        self.tracker = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel,
+                                   (ckpt.camera or {}).get("height_m"))
         self._failing = False
+        self._noticed = False
 
     def reset(self) -> None:
         """Forget the temporal state (a new sequence starts)."""
         self.tracker.reset()
         self._failing = False
 
-    def _prepare(self, bgr: np.ndarray, source: str) -> np.ndarray:
+    def _prepare(self, bgr: np.ndarray, source: str) -> tuple[np.ndarray, bool]:
+        """The frame at the checkpoint's size, and whether it was padded / cropped."""
         w, h = self.ckpt.image_size
         if bgr is None or bgr.size == 0:
             raise InputError(f"{source}: empty frame")
         if self.undistort is not None:
             bgr = self.undistort(bgr)
-        if bgr.shape[:2] != (h, w):
-            if not self.resize:
-                raise InputError(
-                    f"{source}: frame is {bgr.shape[1]}x{bgr.shape[0]} but checkpoint "
-                    f"'{self.ckpt.name}' expects {w}x{h} (use --resize or another checkpoint)")
-            bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
-        return bgr
+        h0, w0 = bgr.shape[:2]
+        if (h0, w0) == (h, w):
+            return bgr, False
+        if abs(w0 - w) <= ENCODER_SLACK_PX and abs(h0 - h) <= ENCODER_SLACK_PX \
+                and not self.resize:
+            # the same camera through an encoder that rounds sizes (mp4v stores even
+            # sizes: 375 rows come back as 374): the pixels are where they were
+            if not self._noticed:
+                print(f"notice: {source}: frame is {w0}x{h0}, checkpoint "
+                      f"'{self.ckpt.name}' expects {w}x{h}: padding / cropping the bottom "
+                      "rows and right columns (an encoder's rounding; pixel coordinates "
+                      "unchanged)", file=sys.stderr)
+                self._noticed = True
+            fixed = cv2.copyMakeBorder(bgr[:h, :w], 0, max(0, h - h0), 0, max(0, w - w0),
+                                       cv2.BORDER_REPLICATE)
+            return fixed, True
+        if not self.resize:
+            raise InputError(
+                f"{source}: frame is {w0}x{h0} but checkpoint '{self.ckpt.name}' expects "
+                f"{w}x{h}: this is another camera or calibration; fit a checkpoint for it "
+                "(`lanetorch fit`, see docs/fitting.md), or pass --resize to scale the "
+                "frames (which does not make the checkpoint fit another camera)")
+        return cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA), False
 
     def process(self, frames_bgr: list[np.ndarray], sources: list[str] | None = None
                 ) -> list[FrameResult]:
         """Process frames (BGR uint8, in time order) as one batch for the image ops."""
         sources = sources or ["frame"] * len(frames_bgr)
-        frames = [self._prepare(f, s) for f, s in zip(frames_bgr, sources, strict=True)]
-        if not frames:
+        prepared = [self._prepare(f, s) for f, s in zip(frames_bgr, sources, strict=True)]
+        if not prepared:
             return []
+        frames = [f for f, _ in prepared]
         bevs = self.backend.binary_bev(frames)
         results = []
-        for original, frame, bev in zip(frames_bgr, frames, bevs, strict=True):
+        for original, (frame, padded), bev in zip(frames_bgr, prepared, bevs, strict=True):
             track = self.tracker.update(bev)
             if not track.detected and not self._failing and not self.quiet:
                 print(UNABLE, file=sys.stderr)
             self._failing = not track.detected
             h0, w0 = original.shape[:2]
-            results.append(FrameResult(frame, (w0, h0), track, bev, self.ckpt))
+            results.append(FrameResult(frame, (w0, h0), track, bev, self.ckpt, padded))
         return results

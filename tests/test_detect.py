@@ -62,14 +62,30 @@ def test_detect_video_writes_videos_and_records(tmp_path):
     assert not list(out.glob(".*tmp*")), "temporary files left behind"
 
 
-def test_wrong_size_frame_is_a_clear_error(tmp_path, capsys):
+def test_one_row_off_is_padded_with_a_notice(tmp_path, capsys):
+    # the snowfall bag's frames are 1242x374 (an encoder's rounding of KITTI's 375 rows)
     png = shared_path("mp1", "frames", "test_snow.png")
-    assert main(["detect", str(png), "--preset", "highway", "--out", str(tmp_path)]) == 2
+    assert main(["detect", str(png), "--preset", "highway", "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
-    assert "test_snow.png" in err and "1242x374" in err and "1242x375" in err
-    assert not (tmp_path / "lanes.jsonl").exists()
+    assert "notice" in err and "1242x374" in err and "1242x375" in err
+    annotated = cv2.imread(str(next((tmp_path / "annotated").glob("*.png"))))
+    assert annotated.shape[:2] == (374, 1242)   # the input's own size
+
+
+def test_another_size_is_a_clear_error_pointing_to_fit(tmp_path, capsys):
+    # KITTI's other calibration days: 1226x370 is another camera set-up
+    frame = cv2.resize(cv2.imread(str(shared_path("mp1", "frames", "test_snow.png"))),
+                       (1226, 370))
+    png = tmp_path / "other.png"
+    cv2.imwrite(str(png), frame)
+    assert main(["detect", str(png), "--preset", "highway", "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "other.png" in err and "1226x370" in err and "1242x375" in err
+    assert "lanetorch fit" in err and "--resize" in err
+    assert not (tmp_path / "o" / "lanes.jsonl").exists()
     assert main(["detect", str(png), "--preset", "highway", "--resize",
-                 "--out", str(tmp_path)]) == 0
+                 "--out", str(tmp_path / "o")]) == 0
 
 
 @pytest.mark.parametrize("content", [b"", b"\x89PNG\r\n\x1a\n garbage"])

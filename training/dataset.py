@@ -2,9 +2,10 @@
 frames, the ground truth on the road plane.
 
 Formats: ``synthetic`` (``labels.jsonl`` of ``lanetorch synth``, with exact per-pixel lane
-masks and metric lane curves), ``culane`` (``.lines.txt`` polylines) and
-``tusimple-masks`` (``gt_instance_image``). For polyline labels the lane mask is the
-polyline drawn with a width that grows towards the bottom of the image, as markings do.
+masks and metric lane curves), ``culane`` (``.lines.txt`` polylines), ``tusimple-masks``
+(``gt_instance_image``) and ``kitti-road`` (the ego-lane area's borders). For polyline
+labels the lane mask is the polyline drawn with a width that grows towards the bottom of
+the image, as markings do.
 """
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
 from lanetorch.io.frames import bgr_to_tensor, read_image
 from lanetorch.io.labels import read_labels
+from lanetorch.threshold.marking import checkpoint_windows
 from lanetorch.threshold.roi import roi_mask
 from training.features import compute_features
 
-FORMATS = ("synthetic", "culane", "tusimple-masks")
+FORMATS = ("synthetic", "culane", "tusimple-masks", "kitti-road")
 # polyline labels: marking width in px at the bottom row, per 1000 px of image width
 MARKING_WIDTH_BOTTOM_PER_1000PX = 14.0
 # pixels this close to a marking are neither lane nor background for the mask loss: the
@@ -101,7 +103,7 @@ def make_fit_frame(bgr: np.ndarray, lane: np.ndarray, entry: dict, ckpt: Checkpo
         # the thresholds act on what the pipeline's conditioning stage hands them
         from lanetorch.conditioning.denoise import denoise
         rgb = denoise(rgb, ckpt.denoise)
-    feats = compute_features(rgb, ckpt.thresholds)[0]
+    feats = compute_features(rgb, ckpt.thresholds, checkpoint_windows(ckpt))[0]
     return FitFrame(source, feats, torch.from_numpy(lane), torch.from_numpy(_care_mask(lane, roi)),
                     entry["ego"], entry["width"], entry["bev"], entry["ego_bev"],
                     entry["camera"], entry["heading"])

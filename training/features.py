@@ -14,19 +14,30 @@ from lanetorch.checkpoint import Thresholds
 from lanetorch.threshold.band import band, union
 from lanetorch.threshold.color_threshold import color_channels, color_mask
 from lanetorch.threshold.gradient import gradient_response
+from lanetorch.threshold.marking import marking_response
 
 
 def feature_names(th: Thresholds) -> list[str]:
     """Names of the planes :func:`compute_features` returns, in order."""
     dummy = torch.zeros(1, 3, 1, 1)
-    return ["gradient", *color_channels(dummy, th, "hard")]
+    marking = ["marking"] if th.marking.enabled else []
+    return ["gradient", *color_channels(dummy, th, "hard"), *marking]
 
 
 @torch.no_grad()
-def compute_features(rgb: torch.Tensor, th: Thresholds) -> torch.Tensor:
-    """(B, 3, H, W) float RGB -> (B, F, H, W) uint8 planes named by :func:`feature_names`."""
-    grad, _ = gradient_response(rgb, th.gradient_mode, th.sobel_kernel, "hard")
+def compute_features(rgb: torch.Tensor, th: Thresholds,
+                     marking_windows: list | None = None) -> torch.Tensor:
+    """(B, 3, H, W) float RGB -> (B, F, H, W) uint8 planes named by :func:`feature_names`.
+
+    ``marking_windows``: the row windows of the marking-width filter
+    (:func:`lanetorch.threshold.marking.checkpoint_windows`), needed when it is enabled."""
+    grad, _ = gradient_response(rgb, th.gradient_mode, th.sobel_kernel, "hard",
+                                th.gradient_scale, th.dark_offset)
     planes = [grad, *color_channels(rgb, th, "hard").values()]
+    if th.marking.enabled:
+        if marking_windows is None:
+            raise ValueError("the marking band needs the camera's row windows")
+        planes.append(marking_response(rgb, marking_windows, th.dark_offset, "hard"))
     return torch.cat(planes, dim=1).clamp(0, 255).to(torch.uint8)
 
 
@@ -47,4 +58,7 @@ def soft_binary(features: torch.Tensor, names: list[str], th: Thresholds,
     c = color_mask(planes, th, mode, {k: (v[0], v[1]) for k, v in bounds.items()})
     if c is not None:
         masks.append(c)
+    if th.marking.enabled:
+        masks.append(band(planes["marking"], bounds["marking"][0], bounds["marking"][1],
+                          mode, temperature))
     return union(masks, mode)

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from lanetorch.checkpoint import Band, Checkpoint, from_camera
+from lanetorch.geometry.camera import bev_range_m
 from lanetorch.io.progress import Progress
 from training.dataset import FitFrame
 from training.features import feature_names, soft_binary
@@ -24,7 +25,8 @@ from training.losses import bev_mask_loss, bev_target, geometry_loss, mask_loss
 from training.pose import CameraPose
 
 POLISH_TRUST_RAD, POLISH_TRUST_M = 0.1, 0.5
-BAND_RANGES = {"gradient": 255.0, "color": 255.0, "white_l": 255.0, "yellow_h": 180.0}
+BAND_RANGES = {"gradient": 255.0, "color": 255.0, "white_l": 255.0, "yellow_h": 180.0,
+               "marking": 255.0}
 
 
 @dataclass
@@ -53,6 +55,17 @@ class FitConfig:
     coarse_sweeps: int = 4
     fit_thresholds: bool = True
     fit_geometry: bool = True
+    # which bands are on is fitted too (see Fitter.select_bands): the frames' features must
+    # then hold every candidate's plane (candidate_thresholds)
+    select_bands: bool = False
+    candidate_bands: tuple[str, ...] = ("gradient", "color", "white_l", "yellow_h", "marking")
+    band_gain: float = 0.01        # a band is switched on only if it lowers 1 - F1 this much
+    select_window: float = 0.5     # a band switched on searches this share of its range
+    # the bird's-eye range of the result: "init" (the starting checkpoint's) or "camera"
+    # (geometry.camera.bev_range_m of the fitted camera: near edge at the bottom row, far
+    # edge where a dash still resolves; `lanetorch fit`'s default)
+    bev_range: str = "init"
+    hood_rows_px: int = 0
 
 
 @dataclass
@@ -62,6 +75,7 @@ class FitResult:
     seconds: float = 0.0
     before: dict = field(default_factory=dict)
     after: dict = field(default_factory=dict)
+    selection: list[dict] = field(default_factory=list)   # Fitter.select_bands' steps
 
 
 def parameter_summary(ckpt: Checkpoint) -> dict:
@@ -74,7 +88,17 @@ def parameter_summary(ckpt: Checkpoint) -> dict:
 
 def _band_names(ckpt: Checkpoint) -> list[str]:
     th = ckpt.thresholds
-    return [n for n in ("gradient", "color", "white_l", "yellow_h") if getattr(th, n).enabled]
+    return [n for n in BAND_RANGES if getattr(th, n).enabled]
+
+
+def candidate_thresholds(th, candidates) -> object:
+    """A copy of thresholds ``th`` with every candidate band enabled (at its own edges, or
+    the default's when it was off): the features to compute when the fit selects bands."""
+    out = copy.deepcopy(th)
+    for name in candidates:
+        band = getattr(out, name)
+        setattr(out, name, Band(band.low, band.high, True))
+    return out
 
 
 class Fitter:
@@ -85,10 +109,26 @@ class Fitter:
             raise ValueError("fitting supports gradient_mode 'magnitude' or 'x'")
         self.init, self.frames, self.cfg = init, frames, config
         self.th = copy.deepcopy(init.thresholds)
+        # with band selection the frames carry every candidate's plane; the bands on are
+        # the ones enabled in self.th, switched by select_bands
+        on = set(_band_names(init))
+        superset = candidate_thresholds(self.th, config.candidate_bands)
+        n_planes = frames[0].features.shape[0] if frames else len(feature_names(self.th))
+        if config.select_bands or n_planes == len(feature_names(superset)):
+            self.th = superset
         self.names = feature_names(self.th)
+        if n_planes != len(self.names):
+            raise ValueError(f"the frames have {n_planes} feature planes, the thresholds "
+                             f"need {len(self.names)} ({', '.join(self.names)}): build the "
+                             "frames with candidate_thresholds when selecting bands")
+        for name in BAND_RANGES:
+            band = getattr(self.th, name)
+            band.enabled = name in on
         self.bounds = {n: torch.nn.Parameter(torch.tensor(
             [float(getattr(self.th, n).low), float(getattr(self.th, n).high)]))
-            for n in _band_names(init)}
+            for n in BAND_RANGES if n in on or
+            (config.select_bands and n in config.candidate_bands)}
+        self.selection: list[dict] = []
         self.pose = CameraPose.from_checkpoint(init)
         self.rng = np.random.default_rng(config.seed)
         torch.manual_seed(config.seed)
@@ -111,9 +151,17 @@ class Fitter:
                         self.bev_targets[i, level] = bev_target(
                             f.bev_truth, init.bev_size, init.metres_per_pixel, z_near, level,
                             blur)
+        self._make_optimiser()
+
+    def active_bands(self) -> list[str]:
+        return [n for n in self.bounds if getattr(self.th, n).enabled]
+
+    def _make_optimiser(self) -> None:
+        config = self.cfg
         groups = []
-        if config.fit_thresholds:
-            groups.append({"params": list(self.bounds.values()), "lr": config.lr_threshold})
+        if config.fit_thresholds and self.active_bands():
+            groups.append({"params": [self.bounds[n] for n in self.active_bands()],
+                           "lr": config.lr_threshold})
         if config.fit_geometry:
             groups.append({"params": [self.pose.angles], "lr": config.lr_angle_rad})
             groups.append({"params": [self.pose.height_m], "lr": config.lr_height_m})
@@ -203,6 +251,88 @@ class Fitter:
         finally:
             torch.set_num_threads(threads)
 
+    def _pixel_samples(self):
+        """Sampled (features, weights) of lane and background pixels over every frame,
+        for the hard-mode searches; None when either class is empty."""
+        samples = [[], []]
+        for i in range(len(self.frames)):
+            for k, s in enumerate(self._sample(i)):
+                if s is not None:
+                    samples[k].append(s)
+        if not samples[0] or not samples[1]:
+            return None
+        return [(torch.cat([f for f, _ in s], 1).float(), torch.cat([w for _, w in s]))
+                for s in samples]
+
+    def _hard_loss(self, samples) -> float:
+        """1 - F1 of the hard-mode binary of the bands on, on sampled pixels."""
+        (lane, w_lane), (bg, w_bg) = samples
+        if not self.active_bands():
+            return 1.0
+        p_lane = soft_binary(lane, self.names, self.th, self.bounds, 1.0, mode="hard")
+        p_bg = soft_binary(bg, self.names, self.th, self.bounds, 1.0, mode="hard")
+        return float(mask_loss(p_lane, p_bg, w_lane, w_bg))
+
+    def _search_band(self, name: str, samples, window: float) -> float:
+        """Both edges of one band on a grid within ``window`` of its range; returns the
+        best loss (the band keeps the edges that gave it)."""
+        b = self.bounds[name]
+        top, reach = BAND_RANGES[name], window * BAND_RANGES[name]
+        step = self.cfg.coarse_step
+        grids = [np.arange(max(0.0, float(v) - reach), min(top, float(v) + reach) + 1e-9,
+                           step) for v in b]
+        grids[1] = np.union1d(grids[1], [top])   # "no upper edge" is always a choice
+        best, best_pair = self._hard_loss(samples), (float(b[0]), float(b[1]))
+        for low in grids[0]:
+            for high in grids[1][grids[1] > low]:
+                b[0], b[1] = float(low), float(high)
+                current = self._hard_loss(samples)
+                if current < best - 1e-9:
+                    best, best_pair = current, (float(low), float(high))
+        b[0], b[1] = best_pair
+        return best
+
+    @torch.no_grad()
+    def select_bands(self) -> list[dict]:
+        """Which bands are on, fitted greedily on the hard-mode pixel F1: in turn, the
+        change (one band switched on, with its edges searched over ``select_window`` of
+        its range, or one switched off) that lowers 1 - F1 most is made, while a band
+        switched on gains at least ``band_gain`` and one switched off costs less than
+        half of it (fewer bands, fewer ways to fire on what is not paint). Returns the
+        steps taken: band, on/off, loss after."""
+        cfg = self.cfg
+        samples = self._pixel_samples()
+        if samples is None:
+            return []
+        steps = []
+        current = self._hard_loss(samples)
+        for _ in range(2 * len(cfg.candidate_bands)):
+            best = None
+            for name in cfg.candidate_bands:
+                band = getattr(self.th, name)
+                saved = self.bounds[name].detach().clone()
+                band.enabled = not band.enabled
+                if band.enabled:
+                    loss = self._search_band(name, samples, cfg.select_window)
+                    ok = loss < current - cfg.band_gain
+                else:
+                    loss = self._hard_loss(samples) if self.active_bands() else 1.0
+                    ok = loss < current + cfg.band_gain / 2
+                if ok and (best is None or loss < best[0]):
+                    best = (loss, name, self.bounds[name].detach().clone())
+                band.enabled = not band.enabled
+                self.bounds[name].data.copy_(saved)
+            if best is None:
+                break
+            loss, name, edges = best
+            band = getattr(self.th, name)
+            band.enabled = not band.enabled
+            self.bounds[name].data.copy_(edges)
+            current = loss
+            steps.append({"band": name, "on": band.enabled, "loss": round(loss, 5),
+                          "edges": [round(float(v), 2) for v in edges]})
+        return steps
+
     @torch.no_grad()
     def coarse_search(self) -> list[float]:
         """Coarse stage for the thresholds: each band edge in turn takes the grid value
@@ -217,44 +347,24 @@ class Fitter:
         cfg = self.cfg
         if not cfg.fit_thresholds or cfg.coarse_step <= 0 or cfg.w_mask <= 0:
             return []
-        samples = [[], []]
-        for i in range(len(self.frames)):
-            for k, s in enumerate(self._sample(i)):
-                if s is not None:
-                    samples[k].append(s)
-        if not samples[0] or not samples[1]:
+        samples = self._pixel_samples()
+        if samples is None:
             return []
-        (lane, w_lane), (bg, w_bg) = [(torch.cat([f for f, _ in s], 1),
-                                       torch.cat([w for _, w in s])) for s in samples]
-        lane, bg = lane.float(), bg.float()
-
-        def loss() -> float:
-            p_lane = soft_binary(lane, self.names, self.th, self.bounds, 1.0, mode="hard")
-            p_bg = soft_binary(bg, self.names, self.th, self.bounds, 1.0, mode="hard")
-            return float(mask_loss(p_lane, p_bg, w_lane, w_bg))
-
         trace = []
         for _ in range(cfg.coarse_sweeps):
-            for name, b in self.bounds.items():
-                # both edges of a band together: moving one alone can only shrink a band
-                # that is too wide on the other side
-                top, reach = BAND_RANGES[name], cfg.coarse_window * BAND_RANGES[name]
-                grids = [np.arange(max(0.0, float(v) - reach), min(top, float(v) + reach)
-                                   + 1e-9, cfg.coarse_step) for v in b]
-                best, best_pair = loss(), (float(b[0]), float(b[1]))
-                for low in grids[0]:
-                    for high in grids[1][grids[1] > low]:
-                        b[0], b[1] = float(low), float(high)
-                        current = loss()
-                        if current < best - 1e-9:
-                            best, best_pair = current, (float(low), float(high))
-                b[0], b[1] = best_pair
-            trace.append(loss())
+            # both edges of a band together: moving one alone can only shrink a band that
+            # is too wide on the other side
+            for name in self.active_bands():
+                self._search_band(name, samples, cfg.coarse_window)
+            trace.append(self._hard_loss(samples))
         return trace
 
     def _run(self, progress: bool) -> FitResult:
         start = time.perf_counter()
         history: dict[str, list[float]] = {"total": [], "temperature": []}
+        if self.cfg.select_bands and self.cfg.fit_thresholds:
+            self.selection = self.select_bands()
+            self._make_optimiser()
         history["coarse"] = self.coarse_search()
         with Progress(self.cfg.steps, "fit", unit="steps",
                       enabled=None if progress else False) as bar:
@@ -278,7 +388,8 @@ class Fitter:
             history["polish"] = self.polish()
         ckpt = self.checkpoint()
         return FitResult(ckpt, history, time.perf_counter() - start,
-                         parameter_summary(self.init), parameter_summary(ckpt))
+                         parameter_summary(self.init), parameter_summary(ckpt),
+                         self.selection)
 
     def roll_prior(self) -> torch.Tensor:
         """A weak pull of the roll towards level, for real labels only. With two lanes and
@@ -332,15 +443,21 @@ class Fitter:
     def checkpoint(self, name: str | None = None) -> Checkpoint:
         th = copy.deepcopy(self.init.thresholds)
         for n, b in self.bounds.items():
+            on = getattr(self.th, n).enabled
             old = getattr(th, n)
-            lo, hi = (round(float(v), 3) for v in b.detach())
-            setattr(th, n, Band(lo, hi, old.enabled))
+            lo, hi = (round(float(v), 3) for v in b.detach()) if on else (old.low, old.high)
+            setattr(th, n, Band(lo, hi, on))
         init = self.init
         fields = {f.name: getattr(init, f.name) for f in dataclasses.fields(init)
                   if f.name in ("roi", "morphology", "line_fit", "denoise", "calibration")}
         camera = self.pose.camera_dict()
         z_near = camera.pop("z_near_m")
-        return from_camera(name or init.name, init.image_size, init.bev_size,
+        bev_size = init.bev_size
+        if self.cfg.bev_range == "camera":
+            z_near, z_far = bev_range_m(camera, init.image_size, self.cfg.hood_rows_px)
+            my = init.metres_per_pixel[1]
+            bev_size = (init.bev_size[0], max(8, int(round((z_far - z_near) / my))))
+        return from_camera(name or init.name, init.image_size, bev_size,
                            init.metres_per_pixel, z_near, camera, thresholds=th,
                            notes=f"fitted from '{init.name}'", **fields)
 

@@ -33,7 +33,9 @@ import numpy as np
 
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.geometry.perspective import source_positions
-from lanetorch.threshold.morphology import remove_small_blobs
+from lanetorch.threshold.gradient import mean_window, step_gain
+from lanetorch.threshold.marking import checkpoint_windows, marking_strength_np
+from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
 from lanetorch.threshold.roi import roi_mask_u8
 
 # Sobel of uint8 grey fits int16 up to ksize 5 (|sum of 5x5 weights| * 255 = 24480)
@@ -64,6 +66,13 @@ class OpenCVBackend:
         # floor(q) in [low, high]  <=>  ceil(low) <= q < floor(high) + 1 for the float32 q
         self._grad_lo = _ceil_f32(t.gradient.low)
         self._grad_hi = np.float32(np.floor(np.float32(t.gradient.high)) + 1)
+        self._bev_len_px = bev_length_px(ckpt)
+        # relative gradient: step in percent of the local level (threshold/gradient.py)
+        k = mean_window(t.sobel_kernel)
+        self._box_area, self._relative_gain = k * k, 100.0 / step_gain(t.sobel_kernel)
+        self._marking_groups = checkpoint_windows(ckpt) if t.marking.enabled else []
+        self._mark_lo = _ceil_f32(t.marking.low)
+        self._mark_hi = np.float32(np.floor(np.float32(t.marking.high)) + 1)
         # the same source positions as the torch warp (beyond the horizon: far outside)
         map_x, map_y = source_positions(ckpt.image_to_bev, self.bev_size)
         roi = roi_mask_u8(self.image_size, ckpt.roi)
@@ -137,13 +146,18 @@ class OpenCVBackend:
             # integer-valued gradients: float32 squares and sums are exact, sqrt is rounded
             # once, as in torch
             strength = cv2.magnitude(gx.astype(np.float32), gy.astype(np.float32))
-        peak = np.float32(max(float(strength.max()), 1e-6))
-        # the band on q = 255 * strength / peak (float32, as torch) is a band on the
-        # strength itself, with edges found once per frame: q is monotone in the strength
-        lo = _least_strength(peak, self._grad_lo)
-        hi = _least_strength(peak, self._grad_hi)
-        mask = cv2.inRange(strength[y0:y1, x0:x1], float(lo),
-                           float(np.nextafter(hi, np.float32(0))))
+        if t.gradient_scale == "relative":
+            q = _relative_levels(strength[y0:y1, x0:x1], self._box_sum(grey)[y0:y1, x0:x1],
+                                 self._relative_gain, self._box_area, t.dark_offset)
+            mask = cv2.inRange(q, float(self._grad_lo), float(self._grad_hi) - 1.0)
+        else:
+            peak = np.float32(max(float(strength.max()), 1e-6))
+            # the band on q = 255 * strength / peak (float32, as torch) is a band on the
+            # strength itself, with edges found once per frame: q is monotone in the strength
+            lo = _least_strength(peak, self._grad_lo)
+            hi = _least_strength(peak, self._grad_hi)
+            mask = cv2.inRange(strength[y0:y1, x0:x1], float(lo),
+                               float(np.nextafter(hi, np.float32(0))))
         mask = (mask >> 7).view(np.uint8)  # 255 -> 1
         if t.gradient_mode == "direction" and gy is not None:
             ax = np.abs(gx[y0:y1, x0:x1].astype(np.float32))
@@ -152,6 +166,22 @@ class OpenCVBackend:
             lo, hi = np.float32(t.direction_rad.low), np.float32(t.direction_rad.high)
             mask &= ((direction >= lo) & (direction <= hi)).view(np.uint8)
         return mask
+
+    def _box_sum(self, grey: np.ndarray) -> np.ndarray:
+        """Sums of grey over the relative gradient's window (exact in float32)."""
+        k = mean_window(self.ckpt.thresholds.sobel_kernel)
+        return cv2.boxFilter(grey, cv2.CV_32F, (k, k), normalize=False,
+                             borderType=cv2.BORDER_REFLECT_101)
+
+    def marking_mask(self, bgr: np.ndarray) -> np.ndarray:
+        """Marking-width band on the work window (uint8 0/1), :mod:`threshold.marking`."""
+        x0, y0, x1, y1 = self._crop
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        q = marking_strength_np(grey, self._marking_groups, self.ckpt.thresholds.dark_offset,
+                                rows=(y0, y1))[y0:y1, x0:x1]
+        # floor(float32(q)) in [low, high], as the torch op
+        q = np.floor(q.astype(np.float32))
+        return cv2.inRange(q, float(self._mark_lo), float(self._mark_hi) - 1.0) >> 7
 
     def color_mask(self, bgr: np.ndarray) -> np.ndarray:
         """OR of the enabled colour bands on the work window (uint8 0/1)."""
@@ -194,6 +224,8 @@ class OpenCVBackend:
         m = self.color_mask(bgr)  # zeros when no colour band is enabled
         if t.gradient.enabled:
             m |= self.gradient_mask(bgr)
+        if t.marking.enabled:
+            m |= self.marking_mask(bgr)
         if not self._roi_all:
             m &= self._roi
         k = self.ckpt.morphology.open_kernel_px
@@ -234,6 +266,8 @@ class OpenCVBackend:
             if cv2.countNonZero(doubt):
                 where = np.flatnonzero(doubt.ravel().view(bool))
                 out[i].ravel()[where] = self._exact.sample(m, where) >= 0.5
+            if self._bev_len_px > 1:
+                out[i] = bev_length_filter(out[i], self._bev_len_px)
         return out
 
     def warp(self, frame_bgr: np.ndarray) -> np.ndarray:
@@ -290,6 +324,15 @@ def _lab_b_255(bgr: np.ndarray) -> np.ndarray:
         return np.where(t > 0.008856, np.cbrt(np.maximum(t, np.float32(0.008856))),
                         np.float32(7.787) * t + np.float32(4.0 / 29.0))
     return np.clip(np.round(np.float32(200.0) * (f(y) - f(z)) + np.float32(128.0)), 0, 255)
+
+
+def _relative_levels(strength: np.ndarray, box_sum: np.ndarray, gain: float, area: int,
+                     dark_offset: float) -> np.ndarray:
+    """floor(float32(min(gain * s / (sum / area + offset), 255))) as float32, the torch
+    op's ``scale_relative`` step for step (float64, then float32, then floor)."""
+    level = box_sum.astype(np.float64) / float(area) + float(dark_offset)
+    q = np.minimum(gain * strength.astype(np.float64) / level, 255.0)
+    return np.floor(q.astype(np.float32))
 
 
 def _least_strength(peak: np.float32, level: np.float32) -> np.float32:

@@ -27,14 +27,16 @@ from lanetorch.io.atomic import atomic_path, atomic_write_text
 from lanetorch.io.labels import FORMATS, read_labels
 from lanetorch.io.progress import Progress
 
-HELP = "score lane predictions (lanes.jsonl) against CULane / TuSimple / synthetic labels"
+HELP = ("score lane predictions (lanes.jsonl) against CULane / TuSimple / KITTI road / "
+        "synthetic labels")
 
 
 def add_arguments(p) -> None:
     p.add_argument("--pred", required=True, help="lanes.jsonl written by `lanetorch detect`")
     p.add_argument("--labels", required=True,
                    help="labels: a CULane folder, a TuSimple mask folder (image/, "
-                        "gt_instance_image/), a TuSimple label .json, or a synthetic folder")
+                        "gt_instance_image/), a TuSimple label .json, a KITTI road folder "
+                        "(training/image_2, training/gt_image_2) or a synthetic folder")
     p.add_argument("--format", required=True, choices=FORMATS, help="label format")
     p.add_argument("--out", default=None,
                    help="output folder (default: an 'eval' folder beside --pred)")
@@ -70,6 +72,15 @@ def _table(summary: dict) -> str:
         fn = "  n/a" if t["fn"] is None else f"{t['fn']:.3f}"
         lines.append(f"  {k:4s} lanes      {acc}  {fp}  {fn}  |  {c['precision']:.3f}  "
                      f"{c['recall']:.3f}  {c['f1']:.3f}")
+    k = summary.get("kitti_road")
+    if k:
+        lines.append(f"  KITTI road ego-lane area ({k['frames_with_lanes']} of {k['frames']} "
+                     "frames with lanes)")
+        lines.append("                  precision  recall  F      IoU")
+        for view in ("image", "bev"):
+            v = k[view]
+            lines.append(f"    {view:5s}           {v['precision']:.3f}      {v['recall']:.3f}"
+                         f"   {v['f']:.3f}  {v['iou']:.3f}")
     e = summary["ego_x_error_px"]
     if e["mean"] is not None:
         lines.append(f"  ego lane x error: mean {e['mean']:.1f} px, median {e['median']:.1f} px "

@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--data", help="folder of labelled frames (with --format)")
     src.add_argument("--render", choices=["highway", "gem"],
                      help="render --frames synthetic frames of this scenario in memory")
-    p.add_argument("--format", choices=["synthetic", "culane", "tusimple-masks"],
+    p.add_argument("--format", choices=["synthetic", "culane", "tusimple-masks", "kitti-road"],
                    default="synthetic")
     p.add_argument("--conditions", default=None,
                    help="with --render: generator conditions, e.g. shadow:0.5,worn; several "
@@ -35,6 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
+    p.add_argument("--select-bands", action="store_true",
+                   help="fit which threshold bands are on as well as their edges")
+    p.add_argument("--bev-range", choices=["camera", "init"], default="camera",
+                   help="bird's-eye range of the result: from the fitted camera (near edge "
+                        "at the image's bottom row, far edge where a 3 m dash still spans "
+                        "4 rows; default) or the starting checkpoint's")
 
 
 def _init_checkpoint(spec: str):
@@ -49,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
     from training.dataset import load_frames, render_frames
-    from training.fit import FitConfig, fit
+    from training.fit import FitConfig, candidate_thresholds, fit
     from training.report import plot_loss_curves, write_report
 
     # fitting works on many small tensors: one thread avoids synchronisation costs that
@@ -57,6 +63,15 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     try:
         init = _init_checkpoint(args.init)
+        cfg = FitConfig(steps=args.steps, seed=args.seed,
+                        fit_thresholds=not args.geometry_only,
+                        fit_geometry=not args.thresholds_only,
+                        select_bands=args.select_bands, bev_range=args.bev_range)
+        # the frames' feature planes: every candidate band's when the bands are fitted
+        features_for = init
+        if cfg.select_bands:
+            features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
+                init.thresholds, cfg.candidate_bands))
         if args.render:
             data = f"synthetic {args.render} seed {args.seed} ({args.conditions or 'clear'})"
             sets = (args.conditions or "").split(";")
@@ -65,31 +80,35 @@ def run(args: argparse.Namespace) -> int:
             for k, cond in enumerate(sets):
                 count = n // len(sets) + (1 if k < n % len(sets) else 0)
                 cond = None if cond.strip() in ("", "clear") else cond
-                frames += render_frames(args.render, count, args.seed + k, init, cond)
+                frames += render_frames(args.render, count, args.seed + k, features_for, cond)
         else:
             data = Path(args.data)
             if args.format != "synthetic":
                 first = read_labels(data, args.format)[args.skip]
                 h, w = read_image(first.image_path).shape[:2]
                 init = adapt_to_image_size(init, (w, h))
-            frames = load_frames(data, args.format, init, args.frames, args.skip,
+                features_for = adapt_to_image_size(features_for, (w, h))
+            frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                                  args.lane_width_m)
     except (InputError, CheckpointError, ValueError, IndexError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
-    cfg = FitConfig(steps=args.steps, seed=args.seed,
-                    fit_thresholds=not args.geometry_only, fit_geometry=not args.thresholds_only)
     print(f"fitting {init.name} to {len(frames)} frames of {data} ({args.steps} steps)")
     if not args.render and args.format != "synthetic" and cfg.fit_geometry and \
             cfg.fit_thresholds:
         # a new real camera: the start's geometry may be far off, and the pixels that count
         # for the thresholds are those the bird's-eye view sees. So the geometry first (the
         # labelled polylines alone), then the thresholds over the view it gives.
-        stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0))
+        stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0,
+                                                      select_bands=False))
         before = stage.before
         init = stage.checkpoint
-        frames = load_frames(data, args.format, init, args.frames, args.skip,
+        features_for = init
+        if cfg.select_bands:
+            features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
+                init.thresholds, cfg.candidate_bands))
+        frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                              args.lane_width_m)
         result = fit(init, frames, dataclasses.replace(cfg, fit_geometry=False))
         result.before = before
@@ -104,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
               "format": "synthetic" if args.render else args.format,
               "init": args.init, "frames": [f.source for f in frames],
               "seconds": round(result.seconds, 2), "config": dataclasses.asdict(cfg),
+              "band_selection": result.selection,
               "before": result.before, "after": result.after,
               "loss": {k: [round(v, 6) for v in vals] for k, vals in result.history.items()}}
     write_report(f"{stem}.report.json", report)

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from lanetorch.errors import InputError
-from lanetorch.evaluation import culane, tusimple
-from lanetorch.io.labels import LabelledFrame
+from lanetorch.evaluation import culane, kitti_road, tusimple
+from lanetorch.io.labels import LabelledFrame, kitti_area_masks
 
 # Predicted points come every 10 image rows; a label row within half a step of the
 # prediction's end is taken as covered (CULane's bottom label row is y = H, one past the
@@ -39,10 +39,15 @@ class FrameScore:
     cu_all: culane.CULaneCounts
     cu_ego: culane.CULaneCounts
     ego_x_error_px: float | None  # mean |x_pred - x_label| over ego rows both cover
+    kitti: kitti_road.KittiFrameScore | None = None  # ego-lane area (KITTI road labels)
 
     def row(self) -> dict:
         def r(v):
             return None if v is None else round(float(v), 4)
+        extra = self.kitti.row() if self.kitti is not None else {}
+        return {**self._row(r), **extra}
+
+    def _row(self, r) -> dict:
         return {
             "frame": self.index, "image": self.image, "pred_source": self.source,
             "n_label": self.n_label, "n_pred": self.n_pred,
@@ -215,11 +220,15 @@ def score_frame(index: int, frame: LabelledFrame, record: dict | None) -> FrameS
         p, g = xs_pred(preds[side]), label_xs[idx]
         both = (p >= 0) & (g >= 0)
         errors.extend(np.abs(p[both] - g[both]))
+    kitti = None
+    if frame.area_mask is not None:
+        ego, valid = kitti_area_masks(frame.area_mask)
+        kitti = kitti_road.score_frame(record, ego, valid)
     return FrameScore(
         index=index, image=str(frame.image_path),
         source=(record or {}).get("source"), n_label=len(frame.lanes), n_pred=len(pred_list),
         ts_all=ts_all, ts_ego=ts_ego, cu_all=cu_all, cu_ego=cu_ego,
-        ego_x_error_px=float(np.mean(errors)) if errors else None)
+        ego_x_error_px=float(np.mean(errors)) if errors else None, kitti=kitti)
 
 
 def _mean(values) -> float | None:
@@ -246,7 +255,9 @@ def summarise(scores: list[FrameScore]) -> dict:
                 "f1": round(total.f1, 4)}
 
     errs = [f.ego_x_error_px for f in scores if f.ego_x_error_px is not None]
-    return {
+    kitti = [f.kitti for f in scores if f.kitti is not None]
+    extra = {"kitti_road": kitti_road.summarise(kitti)} if kitti else {}
+    return {**extra,
         "frames": len(scores),
         "frames_with_prediction": sum(1 for f in scores if f.source is not None or f.n_pred),
         "frames_with_lanes_predicted": sum(1 for f in scores if f.n_pred),

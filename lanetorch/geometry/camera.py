@@ -16,6 +16,8 @@ numpy wrappers return float64 arrays.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -99,3 +101,69 @@ def src_points_from_homography(image_to_bev: np.ndarray, dst_points: np.ndarray)
 def horizon_row(fy: float, cy: float, pitch: float) -> float:
     """Image row (px) of the horizon of a level road for a camera with no roll."""
     return cy - fy * np.tan(pitch)
+
+
+def ground_to_image_np(camera: dict[str, float]) -> np.ndarray:
+    """:func:`ground_to_image` (3, 3) float64 of a checkpoint ``camera`` block."""
+    t = {k: torch.tensor(float(camera[k]), dtype=torch.float64)
+         for k in ("fx", "fy", "cx", "cy", "pitch", "yaw", "roll", "height_m")}
+    K = intrinsics(t["fx"], t["fy"], t["cx"], t["cy"])
+    R = rotation_level_to_camera(t["pitch"], t["yaw"], t["roll"])
+    return ground_to_image(K, R, t["height_m"]).numpy()
+
+
+def ground_distance_m(camera: dict[str, float], u_px: float, v_px: float) -> float:
+    """Forward distance ``Z`` (m) of the road point seen at image pixel ``(u, v)``; inf
+    where the pixel's ray does not meet the road in front of the camera (sky)."""
+    G = ground_to_image_np(camera)
+    p = np.linalg.solve(G, np.array([u_px, v_px, 1.0]))
+    if abs(p[2]) < 1e-12:
+        return float("inf")
+    x, z = p[0] / p[2], p[1] / p[2]
+    depth = (G @ np.array([x, z, 1.0]))[2]   # K's last row is (0, 0, 1): camera depth
+    return float(z) if depth > 0 and z > 0 else float("inf")
+
+
+def bev_range_m(camera: dict[str, float], image_size: tuple[int, int],
+                hood_rows_px: int = 0, dash_m: float = 3.0,
+                rows_per_dash: float = 4.0) -> tuple[float, float]:
+    """``(z_near_m, z_far_m)`` of a bird's-eye view that this camera fills.
+
+    Near: where the lowest image row that sees the road (above ``hood_rows_px`` rows of
+    bonnet) meets it, at the image's centre column: a nearer start would be black, a
+    farther one throws away the widest, best-resolved rows. Far: where a dash of
+    ``dash_m`` still spans ``rows_per_dash`` image rows (rows per metre of road fall as
+    ``f h / Z**2``); beyond it dashes and gaps blur together and a lane's pixels no longer
+    tell its curve. Near rounded to, far down to, 0.1 m.
+
+    Example:
+        >>> kitti = {"fx": 721.5, "fy": 721.5, "cx": 609.6, "cy": 172.9, "pitch": 0.0,
+        ...          "yaw": 0.0, "roll": 0.0, "height_m": 1.65}
+        >>> bev_range_m(kitti, (1242, 375))
+        (5.9, 29.9)
+    """
+    w, h = image_size
+    bottom = h - 1 - int(hood_rows_px) + 0.5
+    z_near = ground_distance_m(camera, w / 2.0, bottom)
+    if not math.isfinite(z_near):
+        raise ValueError("the camera does not see the road at the bottom of the image "
+                         "(pitched up too far?)")
+    G = ground_to_image_np(camera)
+
+    def row(z: float) -> float:
+        p = G @ np.array([0.0, z, 1.0])
+        return float(p[1] / p[2])
+
+    def rows_per_dash_at(z: float) -> float:
+        return abs(row(z + dash_m / 2) - row(z - dash_m / 2))
+
+    # rows per dash fall monotonically with distance: bisect for the far edge
+    lo, hi = z_near + dash_m, 1000.0
+    if rows_per_dash_at(lo) < rows_per_dash:
+        z_far = lo
+    else:
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if rows_per_dash_at(mid) >= rows_per_dash else (lo, mid)
+        z_far = lo
+    return round(z_near, 1), math.floor(z_far * 10.0 + 1e-9) / 10.0

@@ -1,4 +1,5 @@
-"""Lane label readers: CULane ``.lines.txt``, TuSimple masks and JSON, synthetic ``labels.jsonl``.
+"""Lane label readers: CULane ``.lines.txt``, TuSimple masks and JSON, KITTI road ego-lane
+masks, synthetic ``labels.jsonl``.
 
 Every reader returns lanes as polylines in image pixels, one ``(N, 2)`` float array of
 ``x, y`` per lane, ordered bottom-up (decreasing ``y``). The ego lanes are the lane
@@ -21,7 +22,7 @@ import numpy as np
 
 from lanetorch.errors import InputError
 
-FORMATS = ("culane", "tusimple-masks", "tusimple-json", "synthetic")
+FORMATS = ("culane", "tusimple-masks", "tusimple-json", "kitti-road", "synthetic")
 # TuSimple samples rows every 10 px (h_samples); masks are sampled the same way
 MASK_ROW_STEP_PX = 10
 # Points used to extrapolate a lane to the bottom row when choosing the ego lanes
@@ -33,12 +34,14 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 class LabelledFrame:
     """One labelled image: ``lanes`` are (N, 2) bottom-up polylines in pixels;
     ``ego_left`` / ``ego_right`` index into ``lanes`` (``None`` when absent).
-    ``image_size`` is ``(W, H)`` when the reader knows it without decoding the image."""
+    ``image_size`` is ``(W, H)`` when the reader knows it without decoding the image.
+    ``area_mask`` is the KITTI road ego-lane mask (RGB PNG) the lanes were traced from."""
     image_path: Path
     lanes: list[np.ndarray]
     ego_left: int | None
     ego_right: int | None
     image_size: tuple[int, int] | None = None
+    area_mask: Path | None = None
 
 
 def _bottom_up(points: np.ndarray) -> np.ndarray:
@@ -271,13 +274,100 @@ def _read_synthetic(root: Path) -> list[LabelledFrame]:
     return frames
 
 
+# KITTI road ground truth colours (RGB): the ego lane (or road) and "not"; black pixels are
+# not evaluated
+KITTI_EGO_RGB = (255, 0, 255)
+KITTI_NOT_RGB = (255, 0, 0)
+# a traced border needs this many rows to be a lane (the far tip of the area is a few px)
+KITTI_MIN_BORDER_ROWS = 3
+
+
+def kitti_area_masks(mask_png: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(ego, valid) (H, W) bool masks of a KITTI road ``gt_image_2`` PNG: magenta is the ego
+    lane, black is not evaluated."""
+    path = Path(mask_png)
+    if not path.is_file():
+        raise InputError(f"{path}: KITTI road mask is missing")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"{path}: cannot decode KITTI road mask")
+    r, g, b = bgr[..., 2], bgr[..., 1], bgr[..., 0]
+    ego = (r > 127) & (b > 127) & (g < 128)
+    valid = (r > 127) | (g > 127) | (b > 127)
+    return ego, valid
+
+
+def kitti_ego_borders(ego: np.ndarray, row_step_px: int = MASK_ROW_STEP_PX
+                      ) -> list[np.ndarray]:
+    """The ego-lane area's left and right borders as bottom-up polylines (N, 2).
+
+    On every ``row_step_px``-th row (from the area's lowest row up, and on its top row)
+    the border is the first and last ego pixel of the row's widest run, so a car or a
+    sign inside the area does not split it. Rows where the area touches the image's side
+    are left out: there the border is the frame's edge, not the lane's. Returns [] or
+    [left, right].
+    """
+    h, w = ego.shape
+    left, right = [], []
+    rows_with = np.flatnonzero(ego.sum(axis=1) >= 2)
+    if len(rows_with) == 0:
+        return []
+    # every row_step_px-th row from the area's lowest row up, and its top row
+    bottom, top = int(rows_with[-1]), int(rows_with[0])
+    rows = list(range(bottom, top - 1, -row_step_px))
+    if rows[-1] != top:
+        rows.append(top)
+    for y in rows:
+        cols = np.flatnonzero(ego[y])
+        if len(cols) < 2:
+            continue
+        # split into runs; a gap of more than 2 px starts a new run
+        cuts = np.flatnonzero(np.diff(cols) > 2)
+        starts = np.r_[cols[0], cols[cuts + 1]]
+        ends = np.r_[cols[cuts], cols[-1]]
+        k = int(np.argmax(ends - starts))
+        x0, x1 = int(starts[k]), int(ends[k])
+        if x0 > 0:
+            left.append((x0 - 0.5, float(y)))
+        if x1 < w - 1:
+            right.append((x1 + 0.5, float(y)))
+    borders = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in (left, right)]
+    if min(len(b) for b in borders) < KITTI_MIN_BORDER_ROWS:
+        return []
+    return borders
+
+
+def _read_kitti_road(root: Path) -> list[LabelledFrame]:
+    """KITTI road devkit layout: ``[training/]image_2/um_NNNNNN.png`` with
+    ``[training/]gt_image_2/um_lane_NNNNNN.png``."""
+    base = root / "training" if (root / "training" / "gt_image_2").is_dir() else root
+    gt_dir, img_dir = base / "gt_image_2", base / "image_2"
+    if not gt_dir.is_dir():
+        raise InputError(f"{root}: expected the KITTI road layout training/image_2/ and "
+                         "training/gt_image_2/ (um_lane_NNNNNN.png ego-lane masks)")
+    files = sorted(gt_dir.glob("*_lane_*.png"))
+    if not files:
+        raise InputError(f"{gt_dir}: no ego-lane masks (*_lane_NNNNNN.png) found")
+    frames = []
+    for gt in files:
+        category, _, number = gt.stem.partition("_lane_")
+        image = img_dir / f"{category}_{number}.png"
+        ego, _ = kitti_area_masks(gt)
+        borders = kitti_ego_borders(ego)
+        h, w = ego.shape
+        frames.append(LabelledFrame(image, borders, 0 if borders else None,
+                                    1 if borders else None, (w, h), area_mask=gt))
+    return frames
+
+
 def read_labels(path: str | Path, fmt: str) -> list[LabelledFrame]:
     """Read every labelled frame under ``path`` in format ``fmt`` (see :data:`FORMATS`)."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: label path does not exist")
     readers = {"culane": _read_culane, "tusimple-masks": _read_tusimple_masks,
-               "tusimple-json": _read_tusimple_json, "synthetic": _read_synthetic}
+               "tusimple-json": _read_tusimple_json, "kitti-road": _read_kitti_road,
+               "synthetic": _read_synthetic}
     if fmt not in readers:
         raise InputError(f"{path}: unknown label format {fmt!r}; expected one of "
                          f"{', '.join(FORMATS)}")

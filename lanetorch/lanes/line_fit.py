@@ -78,20 +78,46 @@ def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int) -> LaneLine | None:
     return LaneLine(coeffs, xs, ys)
 
 
-def _nearest_peak(hist: np.ndarray, centre: int, side: int, min_share: float) -> int | None:
-    """Column of the local maximum nearest ``centre`` on one side (-1 left, +1 right) that
-    reaches ``min_share`` of that side's highest peak; None if the side is empty."""
+def _nearest_peaks(hist: np.ndarray, centre: int, side: int, min_share: float,
+                   count: int = 1, min_gap: int = 1) -> list[int]:
+    """Columns of up to ``count`` local maxima on one side of ``centre`` (-1 left, +1
+    right) that reach ``min_share`` of that side's highest peak, nearest the centre first
+    and at least ``min_gap`` columns apart (a plateau is one peak); [] if the side is
+    empty."""
     part = hist[:centre][::-1] if side < 0 else hist[centre:]
     if len(part) == 0 or part.max() <= 0:
-        return None
+        return []
     floor = min_share * part.max()
     left = np.concatenate([[-1.0], part[:-1]])
     right = np.concatenate([part[1:], [-1.0]])
     peaks = np.flatnonzero((part >= floor) & (part >= left) & (part >= right))
-    if len(peaks) == 0:
-        return None
-    i = int(peaks[0])
-    return centre - 1 - i if side < 0 else centre + i
+    out: list[int] = []
+    for i in peaks.tolist():
+        if out and i - out[-1] < min_gap:
+            continue
+        out.append(i)
+        if len(out) == count:
+            break
+    return [centre - 1 - i if side < 0 else centre + i for i in out]
+
+
+def base_candidates(binary: np.ndarray, smooth_px: int = 9, min_share: float = 1.0,
+                    count: int = 1, min_gap: int = 1) -> tuple[list[int], list[int]]:
+    """Candidate starting columns of the left and right ego lanes, nearest the centre
+    first, from the column histogram of the bottom half (see :func:`lane_bases`)."""
+    h, w = binary.shape
+    mid = w // 2
+    kernel = np.ones(max(1, smooth_px)) / max(1, smooth_px)
+    sides = []
+    for side in (-1, 1):
+        found: list[int] = []
+        for rows in (binary[h // 2:], binary):
+            hist = np.convolve(rows.sum(axis=0, dtype=np.float64), kernel, mode="same")
+            found = _nearest_peaks(hist, mid, side, min_share, count, min_gap)
+            if found:
+                break
+        sides.append(found or [mid // 2 if side < 0 else mid + mid // 2])
+    return sides[0], sides[1]
 
 
 def lane_bases(binary: np.ndarray, smooth_px: int = 9,
@@ -103,33 +129,27 @@ def lane_bases(binary: np.ndarray, smooth_px: int = 9,
     dashed ego lane is not passed over for a solid line one lane further out. A side with
     nothing in the bottom half uses the whole height (dashes may all lie further up).
     """
-    h, w = binary.shape
-    mid = w // 2
-    kernel = np.ones(max(1, smooth_px)) / max(1, smooth_px)
-    bases = []
-    for side in (-1, 1):
-        base = None
-        for rows in (binary[h // 2:], binary):
-            hist = np.convolve(rows.sum(axis=0, dtype=np.float64), kernel, mode="same")
-            base = _nearest_peak(hist, mid, side, min_share)
-            if base is not None:
-                break
-        bases.append(base if base is not None else (mid // 2 if side < 0 else mid + mid // 2))
-    return bases[0], bases[1]
+    left, right = base_candidates(binary, smooth_px, min_share)
+    return left[0], right[0]
 
 
 def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
-                       min_separation_px: float = 0.0) -> LineFit:
+                       min_separation_px: float = 0.0,
+                       bases: tuple[int, int] | None = None,
+                       pixels: tuple[np.ndarray, np.ndarray] | None = None) -> LineFit:
     """Search a fresh pair of lanes in a (Hb, Wb) 0/1 image with sliding windows.
 
     ``min_separation_px``: a window whose pixels would bring its lane closer than this to
     the other lane is skipped (its pixels belong to the other lane), so on a curve or
     beside a dashed line the two searches cannot slide onto the same marking.
+    ``bases``: the starting columns (default: :func:`lane_bases`); ``pixels``: the
+    image's :func:`lane_pixels`, when the caller has them already.
     """
     h, w = binary.shape
     margin, minpix, _ = scaled_params(params, (w, h))
-    ys, xs = lane_pixels(binary)  # sorted by row
-    bases = lane_bases(binary, min_share=params.base_peak_share)
+    ys, xs = pixels if pixels is not None else lane_pixels(binary)  # sorted by row
+    if bases is None:
+        bases = lane_bases(binary, min_share=params.base_peak_share)
     win_h = h / params.n_windows
     found: list[list[np.ndarray]] = [[], []]
     windows = []

@@ -20,7 +20,13 @@ import numpy as np
 
 from lanetorch.checkpoint import LineFitParams
 from lanetorch.lanes import measure
-from lanetorch.lanes.line_fit import LineFit, lookahead_fit, sliding_window_fit
+from lanetorch.lanes.line_fit import (
+    LineFit,
+    base_candidates,
+    lane_pixels,
+    lookahead_fit,
+    sliding_window_fit,
+)
 
 
 @dataclass
@@ -41,18 +47,36 @@ class TrackResult:
 
 
 def sanity_check(fit: LineFit, params: LineFitParams, bev_size: tuple[int, int],
-                 metres_per_pixel: tuple[float, float]) -> str:
-    """Empty string if the pair of fits is plausible, else the reason it is not."""
+                 metres_per_pixel: tuple[float, float],
+                 camera_height_m: float | None = None) -> str:
+    """Empty string if the pair of fits is plausible, else the reason it is not.
+
+    With ``params.max_pitch_error_rad`` and the camera's height, the width may change
+    linearly with distance as a pitch error of up to that much makes it (the width seen
+    at distance ``Z`` is ``w / (1 - Z tan(e) / h)``): the width range is then checked on
+    the nearest row, where pitch matters least, and the spread on what is left after the
+    linear trend."""
     if fit.left is None or fit.right is None:
         return "missing lane"
     w, h = bev_size
     ys = np.linspace(0, h, 5)
     widths = measure.lane_width_m(fit.left.coeffs, fit.right.coeffs, ys, metres_per_pixel[0])
     lo, hi = params.lane_width_m
-    if widths.min() < lo or widths.max() > hi:
+    spread = float(np.ptp(widths))
+    if params.max_pitch_error_rad > 0 and camera_height_m:
+        dist = (h - ys) * metres_per_pixel[1]          # metres beyond the nearest row
+        slope, near = np.polyfit(dist, widths, 1)
+        # a pitch error e makes the width grow by about w tan(e) / h per metre
+        limit = abs(near) * np.tan(params.max_pitch_error_rad) / camera_height_m
+        if abs(slope) > limit or near < lo or near > hi or widths.min() <= 0:
+            return (f"lane width {widths.min():.2f}-{widths.max():.2f} m outside {lo}-{hi} m "
+                    f"or changing by more than a {np.degrees(params.max_pitch_error_rad):.1f}"
+                    " deg pitch error explains")
+        spread = float(np.ptp(widths - slope * dist))
+    elif widths.min() < lo or widths.max() > hi:
         return f"lane width {widths.min():.2f}-{widths.max():.2f} m outside {lo}-{hi} m"
-    if np.ptp(widths) > params.max_width_spread_m:
-        return f"lanes not parallel (width varies by {np.ptp(widths):.2f} m)"
+    if spread > params.max_width_spread_m:
+        return f"lanes not parallel (width varies by {spread:.2f} m)"
     # curvatures (1/R), not radii: two nearly straight fits may have very different radii
     curv = [1.0 / measure.curvature_radius_m(line.coeffs, h, metres_per_pixel)
             for line in (fit.left, fit.right)]
@@ -65,9 +89,35 @@ class LaneTracker:
     """Feed binary bird's-eye frames in order with :meth:`update`."""
 
     def __init__(self, params: LineFitParams, bev_size: tuple[int, int],
-                 metres_per_pixel: tuple[float, float]):
+                 metres_per_pixel: tuple[float, float], camera_height_m: float | None = None):
         self.params, self.bev_size, self.mpp = params, tuple(bev_size), tuple(metres_per_pixel)
+        self.camera_height_m = camera_height_m
         self.reset()
+
+    def _check(self, fit: LineFit) -> str:
+        return sanity_check(fit, self.params, self.bev_size, self.mpp, self.camera_height_m)
+
+    def _fresh_search(self, binary: np.ndarray) -> tuple[LineFit, str]:
+        """Sliding windows from the histogram's candidate bases, nearest pairs first; the
+        first pair that passes the checks, else the nearest pair's fit and reason."""
+        p = self.params
+        # two lanes closer than 3/4 of the narrowest plausible lane are one marking
+        min_sep = 0.75 * p.lane_width_m[0] / self.mpp[0]
+        lefts, rights = base_candidates(binary, min_share=p.base_peak_share,
+                                        count=max(1, p.base_candidates),
+                                        min_gap=max(1, int(0.5 * min_sep)))
+        pairs = sorted(((i, j) for i in range(len(lefts)) for j in range(len(rights))),
+                       key=lambda ij: (ij[0] + ij[1], ij))
+        pixels = lane_pixels(binary)
+        first = None
+        for i, j in pairs:
+            fit = sliding_window_fit(binary, p, min_sep, (lefts[i], rights[j]), pixels)
+            reason = self._check(fit)
+            if not reason:
+                return fit, ""
+            if first is None:
+                first = (fit, reason)
+        return first
 
     def reset(self) -> None:
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.params.n_average)
@@ -86,12 +136,9 @@ class LaneTracker:
         fit, reason = None, ""
         if self.last_fit is not None and self.frames_since_good == 0:
             fit = lookahead_fit(binary, self.last_fit, self.params)
-            reason = sanity_check(fit, self.params, self.bev_size, self.mpp)
+            reason = self._check(fit)
         if fit is None or reason:
-            # two lanes closer than 3/4 of the narrowest plausible lane are one marking
-            min_sep = 0.75 * self.params.lane_width_m[0] / self.mpp[0]
-            fit = sliding_window_fit(binary, self.params, min_sep)
-            reason = sanity_check(fit, self.params, self.bev_size, self.mpp)
+            fit, reason = self._fresh_search(binary)
         if not reason:
             self.history.append((fit.left.coeffs, fit.right.coeffs))
             self.last_fit = fit

@@ -1,4 +1,5 @@
-"""Gradient threshold: Sobel on grey, scaled per frame to 0-255, then a band.
+"""Gradient threshold: Sobel on grey, scaled per frame to 0-255 (or relative to the local
+grey level), then a band.
 
 Example:
     >>> import torch
@@ -61,23 +62,61 @@ def scale_to_255(x: torch.Tensor, mode: str = "hard") -> torch.Tensor:
     return torch.floor(scaled) if mode == "hard" else scaled
 
 
+def step_gain(ksize: int) -> float:
+    """Sobel response to a sharp unit step: the positive weights of OpenCV's kernel (4 for
+    ksize 3), so that ``strength / step_gain`` is the step in grey levels."""
+    d, s = _deriv_kernels(ksize)
+    return float(d[d > 0].sum() * s.sum())
+
+
+def mean_window(ksize: int) -> int:
+    """Side (px) of the square over which the local grey level of a relative gradient is
+    taken: the Sobel kernel's support."""
+    return max(3, ksize)
+
+
+def scale_relative(strength: torch.Tensor, grey: torch.Tensor, ksize: int,
+                   dark_offset: float, mode: str = "hard") -> torch.Tensor:
+    """``100 * step / (local grey + dark_offset)``, clipped to 255: the edge's step in
+    percent of the level around it. ``grey`` (B, 1, H, W) on 0-255; the local level is the
+    mean over :func:`mean_window` (reflect-101 border, as OpenCV's ``boxFilter``). Hard
+    mode floors; the sums are exact and the division is float64, as in the OpenCV
+    backend, so both give the same levels."""
+    k = mean_window(ksize)
+    r = k // 2
+    total = F.avg_pool2d(F.pad(grey, (r, r, r, r), mode="reflect"), k, stride=1,
+                         divisor_override=1)
+    level = total.to(torch.float64) / float(k * k) + float(dark_offset)
+    q = (100.0 / step_gain(ksize)) * strength.to(torch.float64) / level
+    q = q.clamp(max=255.0).to(strength.dtype)
+    return torch.floor(q) if mode == "hard" else q
+
+
 def gradient_response(rgb: torch.Tensor, gradient_mode: str = "magnitude", ksize: int = 3,
-                      mode: str = "hard") -> tuple[torch.Tensor, torch.Tensor]:
-    """Scaled gradient (B, 1, H, W) on 0-255 and direction ``atan2(|gy|, |gx|)`` in rad."""
-    gx, gy = sobel_xy(grey_255(rgb, mode), ksize)
+                      mode: str = "hard", scale: str = "frame_max",
+                      dark_offset: float = 20.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Scaled gradient (B, 1, H, W) on 0-255 and direction ``atan2(|gy|, |gx|)`` in rad.
+
+    ``scale``: ``"frame_max"`` (``255 * g / max(g)`` per frame, the assignment's) or
+    ``"relative"`` (:func:`scale_relative`)."""
+    grey = grey_255(rgb, mode)
+    gx, gy = sobel_xy(grey, ksize)
     if gradient_mode == "x":
         strength = gx.abs()
     else:
         # the epsilon keeps d|g|/dg finite where the gradient is exactly zero
         strength = torch.sqrt(gx * gx + gy * gy + (0.0 if mode == "hard" else _EPS))
     direction = torch.atan2(gy.abs(), gx.abs() + (0.0 if mode == "hard" else _EPS))
+    if scale == "relative":
+        return scale_relative(strength, grey, ksize, dark_offset, mode), direction
     return scale_to_255(strength, mode), direction
 
 
 def gradient_threshold(rgb: torch.Tensor, low, high, gradient_mode: str = "magnitude",
                        ksize: int = 3, mode: str = "hard", temperature: float = 4.0,
                        direction_band: tuple | None = None,
-                       direction_temperature: float = 0.05) -> torch.Tensor:
+                       direction_temperature: float = 0.05, scale: str = "frame_max",
+                       dark_offset: float = 20.0) -> torch.Tensor:
     """Binary (B, 1, H, W) of pixels whose scaled gradient lies in ``[low, high]``.
 
     Args:
@@ -85,8 +124,9 @@ def gradient_threshold(rgb: torch.Tensor, low, high, gradient_mode: str = "magni
         low, high: band on the 0-255 scale (assignment default 25, 100).
         gradient_mode: ``"magnitude"``, ``"x"`` or ``"direction"`` (magnitude band AND
             ``direction_band`` in radians).
+        scale, dark_offset: see :func:`gradient_response`.
     """
-    scaled, direction = gradient_response(rgb, gradient_mode, ksize, mode)
+    scaled, direction = gradient_response(rgb, gradient_mode, ksize, mode, scale, dark_offset)
     out = band(scaled, low, high, mode, temperature)
     if gradient_mode == "direction" and direction_band is not None:
         out = out * band(direction, direction_band[0], direction_band[1], mode,
@@ -106,7 +146,9 @@ class GradientThreshold(nn.Module):
         self.direction = ((params.direction_rad.low, params.direction_rad.high)
                           if params.gradient_mode == "direction" else None)
         self.temperature = params.temperature
+        self.scale, self.dark_offset = params.gradient_scale, params.dark_offset
 
     def forward(self, rgb: torch.Tensor, mode: str = "hard") -> torch.Tensor:
         return gradient_threshold(rgb, self.low, self.high, self.gradient_mode, self.ksize,
-                                  mode, self.temperature, self.direction)
+                                  mode, self.temperature, self.direction, scale=self.scale,
+                                  dark_offset=self.dark_offset)

@@ -1,4 +1,5 @@
-"""The combined binary of the assignment: (gradient OR colour) inside the ROI, denoised."""
+"""The combined binary of the assignment, (gradient OR colour), OR the marking-width
+filter, inside the ROI, denoised."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from lanetorch.checkpoint import Checkpoint
 from lanetorch.threshold.band import union
 from lanetorch.threshold.color_threshold import ColorThreshold
 from lanetorch.threshold.gradient import GradientThreshold
+from lanetorch.threshold.marking import MarkingThreshold
 from lanetorch.threshold.morphology import RemoveNoise
 from lanetorch.threshold.roi import RegionOfInterest
 
@@ -29,6 +31,8 @@ class LaneBinary(nn.Module):
         self.color = ColorThreshold(ckpt.thresholds)
         self.use_gradient = ckpt.thresholds.gradient.enabled
         self.use_color = len(self.color.bounds) > 0
+        self.use_marking = ckpt.thresholds.marking.enabled
+        self.marking = MarkingThreshold(ckpt) if self.use_marking else None
         self.region = RegionOfInterest(ckpt.image_size, ckpt.roi)
         self.noise = RemoveNoise(ckpt.morphology.open_kernel_px, ckpt.morphology.min_blob_px)
 
@@ -41,6 +45,8 @@ class LaneBinary(nn.Module):
         """Soft-mode sigmoid temperature on the 0-255 scale (annealed while fitting)."""
         self.gradient.temperature = temperature
         self.color.params.temperature = temperature
+        if self.marking is not None:
+            self.marking.temperature = temperature
 
     def forward(self, rgb: torch.Tensor, mode: str = "hard") -> torch.Tensor:
         masks = []
@@ -48,6 +54,8 @@ class LaneBinary(nn.Module):
             masks.append(self.gradient(rgb, mode))
         if self.use_color:
             masks.append(self.color(rgb, mode))
+        if self.use_marking:
+            masks.append(self.marking(rgb, mode))
         binary = union(masks, mode) if masks else torch.zeros_like(rgb[:, :1])
         if self.roi.shape[-2:] != binary.shape[-2:]:
             raise ValueError(f"frame size {tuple(binary.shape[-2:][::-1])} does not match the "

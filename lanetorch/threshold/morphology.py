@@ -33,6 +33,28 @@ def remove_small_blobs(binary: np.ndarray, min_blob_px: int) -> np.ndarray:
     return keep[labels].astype(np.uint8)
 
 
+def bev_length_filter(bev: np.ndarray, min_length_px: int) -> np.ndarray:
+    """Keep the pixels of a (Hb, Wb) 0/1 uint8 bird's-eye mask that lie in a vertical run
+    (along the road) of at least ``min_length_px``: an opening with a vertical line, as
+    ``cv2.morphologyEx(MORPH_OPEN)`` with a (1, k) kernel (rows beyond the view count as
+    on for the erosion, so a run that leaves the view is kept).
+
+    Example:
+        >>> m = np.zeros((10, 3), np.uint8); m[1:8, 0] = 1; m[4:6, 2] = 1
+        >>> bev_length_filter(m, 4).sum(axis=0).tolist()
+        [7, 0, 0]
+    """
+    if min_length_px <= 1:
+        return bev
+    kernel = np.ones((int(min_length_px), 1), np.uint8)
+    return cv2.morphologyEx(bev, cv2.MORPH_OPEN, kernel)
+
+
+def bev_length_px(ckpt) -> int:
+    """A checkpoint's ``morphology.bev_min_length_m`` in bird's-eye rows."""
+    return int(round(ckpt.morphology.bev_min_length_m / ckpt.metres_per_pixel[1]))
+
+
 def remove_noise(binary: torch.Tensor, open_kernel_px: int, min_blob_px: int,
                  mode: str = "hard") -> torch.Tensor:
     """Opening, then (hard mode only, it is not differentiable) small-blob removal."""
