@@ -60,12 +60,15 @@ class Thresholds:
     ``dark_offset``: the same for a marking in sun and in shade, whatever else the frame
     holds). ``marking``: the band on the marking-width filter
     (:mod:`lanetorch.threshold.marking`, percent contrast of a stripe of
-    ``marking_width_m`` against the road ``marking_side_m`` either side of it).
+    ``marking_width_m`` against the road ``marking_side_m`` either side of it). ``edge``:
+    the band on the road-edge filter (:mod:`lanetorch.threshold.edge`, the step between
+    the road ``marking_side_m`` either side: kerbs, grass).
     """
     gradient: Band = field(default_factory=lambda: Band(25.0, 100.0))
     gradient_mode: str = "magnitude"
     gradient_scale: str = "frame_max"
     marking: Band = field(default_factory=lambda: Band(30.0, 255.0, enabled=False))
+    edge: Band = field(default_factory=lambda: Band(30.0, 255.0, enabled=False))
     marking_width_m: tuple[float, float] = (0.08, 0.35)
     marking_side_m: float = 0.25
     dark_offset: float = 20.0  # grey levels added to the local level of relative measures
@@ -119,6 +122,13 @@ class LineFitParams:
     # as a pitch error this large would make it (the road's slope and the car's pitch move
     # a real camera's horizon by a degree or more); 0: the plain spread test
     max_pitch_error_rad: float = 0.0
+    # each lane is fitted again without the pixels further than this from its first fit
+    # (at the reference width, like the margins); 0 is the assignment's single fit
+    outlier_px: float = 0.0
+    # lanes are parallel: the two are fitted together (one shape, an offset each, and with
+    # max_pitch_error_rad a width changing linearly with distance), and of two windows of a
+    # row that move apart the one that moved more is on something else; False: each alone
+    joint_fit: bool = False
 
 
 @dataclass

@@ -136,3 +136,54 @@ def draw_dashes(coeffs, every_px: int, length_px: int, size=BEV, thickness=6):
     for start in range(h - length_px, 0, -every_px):  # a dash at the bottom, then up
         cv2.polylines(img, [pts[start:start + length_px]], False, 1, thickness)
     return img
+
+
+def _dashes_beside_a_car():
+    """A solid right line, a dashed left one, and a car's edge streaking diagonally across
+    the left windows where the dashes leave a gap (as an overtaking car in the bird's-eye
+    view of a real frame)."""
+    img = draw([[0.0, 0.0, 300.0]])
+    for start in (520, 330):
+        cv2.line(img, (150, start), (150, start + 50), 1, 6)
+    cv2.line(img, (140, 260), (60, 0), 1, 18)
+    return img
+
+
+def test_parallel_head_does_not_follow_a_car_beside_a_dashed_line():
+    bev = _dashes_beside_a_car()
+    plain = LineFitParams(couple_windows=True, min_lane_pixels=50)
+    parallel = LineFitParams(couple_windows=True, min_lane_pixels=50, joint_fit=True,
+                             outlier_px=32.0)
+    top = 0.0
+    drifted = sliding_window_fit(bev, plain, 50.0)
+    assert abs(np.polyval(drifted.left.coeffs, top) - 150) > 20   # the plain head drifts
+    fit = sliding_window_fit(bev, parallel, 50.0, width_slope_px=0.1)
+    assert abs(np.polyval(fit.left.coeffs, top) - 150) < 6
+    assert abs(np.polyval(fit.right.coeffs, top) - 300) < 3
+    # one shape for both: the width is constant but for the allowed linear change
+    widths = np.polyval(fit.right.coeffs, [0, 300, 599]) - np.polyval(fit.left.coeffs,
+                                                                       [0, 300, 599])
+    assert np.ptp(widths) < 0.1 * 600 + 1
+
+
+def test_pitch_tolerant_check_accepts_a_linear_width_change_only():
+    from lanetorch.lanes.line_fit import LaneLine, LineFit
+    from lanetorch.lanes.tracker import sanity_check
+
+    params = LineFitParams(max_pitch_error_rad=np.radians(1.5), max_width_spread_m=0.5)
+    h = 600
+
+    def pair(right):
+        ys = np.arange(h, dtype=float)
+        return LineFit(LaneLine(np.array([0.0, 0.0, 100.0]), ys, ys),
+                       LaneLine(np.array(right), ys, ys))
+
+    # 3.4 m near, widening by 0.04 m per metre of distance (about a 1 deg pitch error)
+    mx, my = MPP
+    widening = pair([0.0, -0.04 * my / mx, 100 + 3.4 / mx + 0.04 * h * my / mx])
+    assert sanity_check(widening, params, BEV, MPP, camera_height_m=1.65) == ""
+    # the plain spread test calls the same pair not parallel
+    plain = LineFitParams(max_width_spread_m=0.5)
+    assert "not parallel" in sanity_check(widening, plain, BEV, MPP)
+    bowed = pair([4e-4, -0.24, 100 + 3.4 / mx])          # bends away and back
+    assert "parallel" in sanity_check(bowed, params, BEV, MPP, camera_height_m=1.65)

@@ -1,6 +1,6 @@
-"""The marking-width filter and the relative gradient: what they light up on real frames,
-that the torch op and the OpenCV backend agree exactly, and that soft mode has finite
-gradients."""
+"""The marking-width and road-edge filters and the relative gradient: what they light up
+on real frames, that the torch op and the OpenCV backend agree exactly, and that soft mode
+has finite gradients."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from lanetorch.backends.opencv import OpenCVBackend
 from lanetorch.checkpoint import Band, load_preset
 from lanetorch.io.frames import bgr_to_tensor
 from lanetorch.pipeline import TorchBackend
+from lanetorch.threshold.edge import edge_strength_np
 from lanetorch.threshold.gradient import gradient_response, step_gain
 from lanetorch.threshold.lane_binary import LaneBinary
 from lanetorch.threshold.marking import (
@@ -43,6 +44,17 @@ def test_narrow_bright_stripe_lights_up_wide_things_and_steps_do_not():
     step = np.full((1, 200), 80, np.uint8)
     step[0, 100:] = 200                                   # a kerb or a shadow's edge
     assert marking_strength_np(step, groups, 20.0).max() == 0.0
+
+
+def test_edge_filter_sees_a_soft_step_and_not_the_middle_of_a_stripe():
+    groups = [(0, 1, 1, 6, 10)]
+    soft = np.full((1, 200), 80, np.uint8)
+    soft[0, 100:] = 120
+    soft[0, 96:104] = np.linspace(80, 120, 8).astype(np.uint8)   # a blurred kerb
+    q = edge_strength_np(soft, groups, 20.0)
+    assert q[0, 100] == pytest.approx(100 * 40 / 140, abs=2.0)
+    stripe = edge_strength_np(_stripe_row(5), groups, 20.0)   # columns 100-104
+    assert stripe[0, 102] == 0.0 and stripe[0, 99] > 30       # at its sides, not inside
 
 
 def test_contrast_is_the_same_in_shade():
@@ -83,6 +95,7 @@ def _relative_ckpt(marking: bool = True, gradient_mode: str = "x"):
     t.gradient, t.gradient_mode, t.gradient_scale = Band(35.0, 250.0), gradient_mode, \
         "relative"
     t.marking = Band(30.0, 255.0, enabled=marking)
+    t.edge = Band(25.0, 200.0, enabled=marking)
     t.color.enabled = False
     return ckpt
 

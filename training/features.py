@@ -13,6 +13,7 @@ import torch
 from lanetorch.checkpoint import Thresholds
 from lanetorch.threshold.band import band, union
 from lanetorch.threshold.color_threshold import color_channels, color_mask
+from lanetorch.threshold.edge import edge_response
 from lanetorch.threshold.gradient import gradient_response
 from lanetorch.threshold.marking import marking_response
 
@@ -20,8 +21,8 @@ from lanetorch.threshold.marking import marking_response
 def feature_names(th: Thresholds) -> list[str]:
     """Names of the planes :func:`compute_features` returns, in order."""
     dummy = torch.zeros(1, 3, 1, 1)
-    marking = ["marking"] if th.marking.enabled else []
-    return ["gradient", *color_channels(dummy, th, "hard"), *marking]
+    metric = [n for n in ("marking", "edge") if getattr(th, n).enabled]
+    return ["gradient", *color_channels(dummy, th, "hard"), *metric]
 
 
 @torch.no_grad()
@@ -34,10 +35,12 @@ def compute_features(rgb: torch.Tensor, th: Thresholds,
     grad, _ = gradient_response(rgb, th.gradient_mode, th.sobel_kernel, "hard",
                                 th.gradient_scale, th.dark_offset)
     planes = [grad, *color_channels(rgb, th, "hard").values()]
+    if (th.marking.enabled or th.edge.enabled) and marking_windows is None:
+        raise ValueError("the marking and edge bands need the camera's row windows")
     if th.marking.enabled:
-        if marking_windows is None:
-            raise ValueError("the marking band needs the camera's row windows")
         planes.append(marking_response(rgb, marking_windows, th.dark_offset, "hard"))
+    if th.edge.enabled:
+        planes.append(edge_response(rgb, marking_windows, th.dark_offset, "hard"))
     return torch.cat(planes, dim=1).clamp(0, 255).to(torch.uint8)
 
 
@@ -58,7 +61,8 @@ def soft_binary(features: torch.Tensor, names: list[str], th: Thresholds,
     c = color_mask(planes, th, mode, {k: (v[0], v[1]) for k, v in bounds.items()})
     if c is not None:
         masks.append(c)
-    if th.marking.enabled:
-        masks.append(band(planes["marking"], bounds["marking"][0], bounds["marking"][1],
-                          mode, temperature))
+    for name in ("marking", "edge"):
+        if getattr(th, name).enabled:
+            masks.append(band(planes[name], bounds[name][0], bounds[name][1], mode,
+                              temperature))
     return union(masks, mode)

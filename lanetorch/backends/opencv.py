@@ -33,6 +33,7 @@ import numpy as np
 
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.geometry.perspective import source_positions
+from lanetorch.threshold.edge import edge_strength_np
 from lanetorch.threshold.gradient import mean_window, step_gain
 from lanetorch.threshold.marking import checkpoint_windows, marking_strength_np
 from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
@@ -70,9 +71,8 @@ class OpenCVBackend:
         # relative gradient: step in percent of the local level (threshold/gradient.py)
         k = mean_window(t.sobel_kernel)
         self._box_area, self._relative_gain = k * k, 100.0 / step_gain(t.sobel_kernel)
-        self._marking_groups = checkpoint_windows(ckpt) if t.marking.enabled else []
-        self._mark_lo = _ceil_f32(t.marking.low)
-        self._mark_hi = np.float32(np.floor(np.float32(t.marking.high)) + 1)
+        self._metric_groups = checkpoint_windows(ckpt) \
+            if t.marking.enabled or t.edge.enabled else []
         # the same source positions as the torch warp (beyond the horizon: far outside)
         map_x, map_y = source_positions(ckpt.image_to_bev, self.bev_size)
         roi = roi_mask_u8(self.image_size, ckpt.roi)
@@ -173,15 +173,19 @@ class OpenCVBackend:
         return cv2.boxFilter(grey, cv2.CV_32F, (k, k), normalize=False,
                              borderType=cv2.BORDER_REFLECT_101)
 
-    def marking_mask(self, bgr: np.ndarray) -> np.ndarray:
-        """Marking-width band on the work window (uint8 0/1), :mod:`threshold.marking`."""
+    def metric_mask(self, bgr: np.ndarray, name: str) -> np.ndarray:
+        """The ``marking`` (:mod:`threshold.marking`) or ``edge`` (:mod:`threshold.edge`)
+        band on the work window (uint8 0/1)."""
         x0, y0, x1, y1 = self._crop
+        t = self.ckpt.thresholds
         grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-        q = marking_strength_np(grey, self._marking_groups, self.ckpt.thresholds.dark_offset,
-                                rows=(y0, y1))[y0:y1, x0:x1]
+        strength = marking_strength_np if name == "marking" else edge_strength_np
+        q = strength(grey, self._metric_groups, t.dark_offset, rows=(y0, y1))[y0:y1, x0:x1]
         # floor(float32(q)) in [low, high], as the torch op
         q = np.floor(q.astype(np.float32))
-        return cv2.inRange(q, float(self._mark_lo), float(self._mark_hi) - 1.0) >> 7
+        b = getattr(t, name)
+        lo, hi = _ceil_f32(b.low), np.float32(np.floor(np.float32(b.high)))
+        return cv2.inRange(q, float(lo), float(hi)) >> 7
 
     def color_mask(self, bgr: np.ndarray) -> np.ndarray:
         """OR of the enabled colour bands on the work window (uint8 0/1)."""
@@ -224,8 +228,9 @@ class OpenCVBackend:
         m = self.color_mask(bgr)  # zeros when no colour band is enabled
         if t.gradient.enabled:
             m |= self.gradient_mask(bgr)
-        if t.marking.enabled:
-            m |= self.marking_mask(bgr)
+        for name in ("marking", "edge"):
+            if getattr(t, name).enabled:
+                m |= self.metric_mask(bgr, name)
         if not self._roi_all:
             m &= self._roi
         k = self.ckpt.morphology.open_kernel_px

@@ -65,17 +65,85 @@ def lane_pixels(binary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 0])
 
 
-def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int) -> LaneLine | None:
+def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
+         outlier_px: float = 0.0) -> LaneLine | None:
+    """Parabola x(y) through the pixels; with ``outlier_px`` > 0 it is fitted again
+    without the pixels further than that from the first fit (a car's edge or a shadow
+    inside a window would otherwise bend the curve)."""
     # a parabola needs rows spread over the image, not just many pixels in one blob
     if len(xs) < min_pixels or np.ptp(ys) < 10:
         return None
     try:
         coeffs = np.polyfit(ys.astype(np.float64), xs.astype(np.float64), 2)
+        if outlier_px > 0:
+            keep = np.abs(np.polyval(coeffs, ys) - xs) <= outlier_px
+            if keep.sum() >= min_pixels and np.ptp(ys[keep]) >= 10 and not keep.all():
+                xs, ys = xs[keep], ys[keep]
+                coeffs = np.polyfit(ys.astype(np.float64), xs.astype(np.float64), 2)
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not np.all(np.isfinite(coeffs)):
         return None
     return LaneLine(coeffs, xs, ys)
+
+
+def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
+              slope_limit: float = 0.0, bin_px: float = 3.0) -> tuple[LaneLine, LaneLine | None]:
+    """Both lanes fitted at once as parallel curves: one shape ``a y**2 + b y``, an offset
+    each and a width that may change linearly with ``y`` by up to ``slope_limit`` px per
+    row (a pitch error makes it so): ``x_l = a y^2 + b y + c``, ``x_r = x_l + w0 + w1 y``.
+
+    Robust to pixels of something else in the windows (a car beside a dashed line): the
+    lane with more pixels is fitted alone first (twice, the second time without the
+    pixels further than ``outlier_px``); its shape then votes for the other lane's offset
+    and width slope, each of the weaker lane's pixels voting for the offset it implies on
+    a grid of slopes (bins of ``bin_px``); the best-supported (slope, offset) keeps the
+    pixels within ``outlier_px`` of it, and all kept pixels are fitted jointly. Returns
+    the two lanes, left first; the weaker is None if fewer than 3 of its pixels agree."""
+    sides = [left, right]
+    strong = 0 if len(left.xs) >= len(right.xs) else 1
+    weak = 1 - strong
+    s_line = _fit(sides[strong].xs, sides[strong].ys, 3, outlier_px)
+    if s_line is None:
+        return left, right
+    a, b, _ = s_line.coeffs
+    wx = sides[weak].xs.astype(np.float64)
+    wy = sides[weak].ys.astype(np.float64)
+    base = wx - (a * wy * wy + b * wy)
+    tol = outlier_px if outlier_px > 0 else 2.0 * bin_px
+    best = (-1, 0.0, 0.0)
+    slopes = np.linspace(-slope_limit, slope_limit, 9) if slope_limit > 0 else np.zeros(1)
+    for w1 in slopes:
+        r = base - w1 * wy
+        lo = float(r.min())
+        counts = np.bincount(((r - lo) / bin_px).astype(np.int64))
+        # votes of a bin and its neighbours: an offset between two bins is not split
+        smooth = np.convolve(counts, np.ones(3), mode="same")
+        k = int(np.argmax(smooth))
+        if smooth[k] > best[0]:
+            near = np.abs(r - (lo + (k + 0.5) * bin_px)) <= tol
+            best = (int(smooth[k]), float(np.median(r[near])) if near.any() else 0.0, w1)
+    _, offset, w1 = best
+    keep_w = np.abs(base - w1 * wy - offset) <= tol
+    keep_s = np.abs(np.polyval(s_line.coeffs, sides[strong].ys) - sides[strong].xs) \
+        <= (outlier_px if outlier_px > 0 else np.inf)
+    if keep_w.sum() < 3 or np.ptp(wy[keep_w]) < 10:
+        out = [None, None]
+        out[strong] = s_line
+        return out[0], out[1]
+    keeps = [None, None]
+    keeps[strong], keeps[weak] = keep_s, keep_w
+    xs = np.concatenate([left.xs[keeps[0]], right.xs[keeps[1]]]).astype(np.float64)
+    ys = np.concatenate([left.ys[keeps[0]], right.ys[keeps[1]]]).astype(np.float64)
+    is_right = np.r_[np.zeros(int(keeps[0].sum())), np.ones(int(keeps[1].sum()))]
+    cols = [ys * ys, ys, np.ones_like(ys), is_right]
+    if slope_limit > 0:
+        cols.append(is_right * ys)
+    theta, *_ = np.linalg.lstsq(np.stack(cols, axis=1), xs, rcond=None)
+    a, b, c, w0 = theta[:4]
+    w1 = float(np.clip(theta[4], -slope_limit, slope_limit)) if slope_limit > 0 else 0.0
+    return (LaneLine(np.array([a, b, c]), left.xs[keeps[0]], left.ys[keeps[0]]),
+            LaneLine(np.array([a, b + w1, c + w0]), right.xs[keeps[1]], right.ys[keeps[1]]))
 
 
 def _nearest_peaks(hist: np.ndarray, centre: int, side: int, min_share: float,
@@ -136,21 +204,27 @@ def lane_bases(binary: np.ndarray, smooth_px: int = 9,
 def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
                        min_separation_px: float = 0.0,
                        bases: tuple[int, int] | None = None,
-                       pixels: tuple[np.ndarray, np.ndarray] | None = None) -> LineFit:
+                       pixels: tuple[np.ndarray, np.ndarray] | None = None,
+                       width_slope_px: float = 0.0) -> LineFit:
     """Search a fresh pair of lanes in a (Hb, Wb) 0/1 image with sliding windows.
 
     ``min_separation_px``: a window whose pixels would bring its lane closer than this to
     the other lane is skipped (its pixels belong to the other lane), so on a curve or
     beside a dashed line the two searches cannot slide onto the same marking.
     ``bases``: the starting columns (default: :func:`lane_bases`); ``pixels``: the
-    image's :func:`lane_pixels`, when the caller has them already.
+    image's :func:`lane_pixels`, when the caller has them already; ``width_slope_px``:
+    how fast (px per row) the width may change in a joint fit (:func:`joint_fit`).
     """
     h, w = binary.shape
     margin, minpix, _ = scaled_params(params, (w, h))
+    outlier = params.outlier_px * w / params.reference_bev_size[0]
     ys, xs = pixels if pixels is not None else lane_pixels(binary)  # sorted by row
     if bases is None:
         bases = lane_bases(binary, min_share=params.base_peak_share)
     win_h = h / params.n_windows
+    # how far the two windows of a row may move apart: the width change a pitch error
+    # allows over a window's height, and a tenth of the margin for the pixels' scatter
+    agree_px = width_slope_px * win_h + 0.1 * margin
     found: list[list[np.ndarray]] = [[], []]
     windows = []
     current = list(bases)
@@ -160,18 +234,31 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
         r0, r1 = np.searchsorted(ys, (y0, y1))  # the pixels of rows y0 .. y1 - 1
         row_xs = xs[r0:r1]
         moved: list[int | None] = [None, None]
+        picked: list[np.ndarray | None] = [None, None]
         for side in (0, 1):
             x0, x1 = int(current[side] - margin), int(current[side] + margin)
             windows.append((x0, y0, x1, y1))
             idx = r0 + np.flatnonzero((row_xs >= x0) & (row_xs < x1))
+            picked[side] = idx
             if len(idx) > minpix:
                 centre = int(np.mean(xs[idx]))
                 gap = current[1] - centre if side == 0 else centre - current[0]
                 if gap < min_separation_px:
+                    picked[side] = None
                     continue
                 moved[side] = centre - current[side]
-                current[side] = centre
-            found[side].append(idx)
+        if params.joint_fit and i > 0 and None not in moved and \
+                abs(moved[0] - moved[1]) > agree_px:
+            # lanes are parallel: when the two windows of a row move apart by more than a
+            # pitch error explains, the one that moved more is on something else (a car
+            # beside a dashed line): it follows the other and its pixels are not the lane's
+            odd = 0 if abs(moved[0]) > abs(moved[1]) else 1
+            moved[odd], picked[odd] = None, None
+        for side in (0, 1):
+            if moved[side] is not None:
+                current[side] += moved[side]
+            if picked[side] is not None:
+                found[side].append(picked[side])
         if params.couple_windows:
             # lanes are parallel: a window with too few pixels (a gap between dashes)
             # follows the other lane's window up the curve instead of going straight on
@@ -181,15 +268,19 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
     lines = []
     for side in (0, 1):
         idx = np.concatenate(found[side]) if found[side] else np.empty(0, int)
-        lines.append(_fit(xs[idx], ys[idx], params.min_lane_pixels))
+        lines.append(_fit(xs[idx], ys[idx], params.min_lane_pixels, outlier))
     left, right = lines
     if left is not None and right is not None and bases[0] == bases[1]:
         right = None
+    if params.joint_fit and left is not None and right is not None:
+        left, right = joint_fit(left, right, outlier, width_slope_px)
     return LineFit(left, right, windows, "windows")
 
 
-def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams) -> LineFit:
-    """Fit again using only pixels within the look-ahead margin of the previous fit."""
+def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams,
+                  width_slope_px: float = 0.0) -> LineFit:
+    """Fit again using only pixels within the look-ahead margin of the previous fit
+    (``width_slope_px``: see :func:`joint_fit`)."""
     h, w = binary.shape
     _, _, margin = scaled_params(params, (w, h))
     ys, xs = lane_pixels(binary)
@@ -201,5 +292,10 @@ def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams) 
             continue
         centre = np.polyval(prev.coeffs, rows)[ys]  # the previous curve, once per row
         keep = np.abs(xs - centre) < margin
-        lines.append(_fit(xs[keep], ys[keep], params.min_lane_pixels))
+        lines.append(_fit(xs[keep], ys[keep], params.min_lane_pixels,
+                          params.outlier_px * w / params.reference_bev_size[0]))
+    if params.joint_fit and lines[0] is not None and lines[1] is not None:
+        lines = list(joint_fit(lines[0], lines[1],
+                               params.outlier_px * w / params.reference_bev_size[0],
+                               width_slope_px))
     return LineFit(lines[0], lines[1], [], "lookahead")

@@ -94,6 +94,17 @@ class LaneTracker:
         self.camera_height_m = camera_height_m
         self.reset()
 
+    @property
+    def width_slope_px(self) -> float:
+        """The most the lane width may change per bird's-eye row, in bird's-eye columns,
+        for a pitch error of ``max_pitch_error_rad`` and a lane of the widest plausible
+        width (see :func:`sanity_check`)."""
+        p = self.params
+        if p.max_pitch_error_rad <= 0 or not self.camera_height_m:
+            return 0.0
+        per_metre = p.lane_width_m[1] * np.tan(p.max_pitch_error_rad) / self.camera_height_m
+        return float(per_metre * self.mpp[1] / self.mpp[0])
+
     def _check(self, fit: LineFit) -> str:
         return sanity_check(fit, self.params, self.bev_size, self.mpp, self.camera_height_m)
 
@@ -111,7 +122,8 @@ class LaneTracker:
         pixels = lane_pixels(binary)
         first = None
         for i, j in pairs:
-            fit = sliding_window_fit(binary, p, min_sep, (lefts[i], rights[j]), pixels)
+            fit = sliding_window_fit(binary, p, min_sep, (lefts[i], rights[j]), pixels,
+                                     self.width_slope_px)
             reason = self._check(fit)
             if not reason:
                 return fit, ""
@@ -135,7 +147,7 @@ class LaneTracker:
         """Track lanes in a (Hb, Wb) 0/1 uint8 bird's-eye image."""
         fit, reason = None, ""
         if self.last_fit is not None and self.frames_since_good == 0:
-            fit = lookahead_fit(binary, self.last_fit, self.params)
+            fit = lookahead_fit(binary, self.last_fit, self.params, self.width_slope_px)
             reason = self._check(fit)
         if fit is None or reason:
             fit, reason = self._fresh_search(binary)

@@ -1,5 +1,5 @@
-"""The combined binary of the assignment, (gradient OR colour), OR the marking-width
-filter, inside the ROI, denoised."""
+"""The combined binary of the assignment, (gradient OR colour), OR the marking-width and
+road-edge filters, inside the ROI, denoised."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from torch import nn
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.threshold.band import union
 from lanetorch.threshold.color_threshold import ColorThreshold
+from lanetorch.threshold.edge import EdgeThreshold
 from lanetorch.threshold.gradient import GradientThreshold
 from lanetorch.threshold.marking import MarkingThreshold
 from lanetorch.threshold.morphology import RemoveNoise
@@ -33,6 +34,8 @@ class LaneBinary(nn.Module):
         self.use_color = len(self.color.bounds) > 0
         self.use_marking = ckpt.thresholds.marking.enabled
         self.marking = MarkingThreshold(ckpt) if self.use_marking else None
+        self.use_edge = ckpt.thresholds.edge.enabled
+        self.edge = EdgeThreshold(ckpt) if self.use_edge else None
         self.region = RegionOfInterest(ckpt.image_size, ckpt.roi)
         self.noise = RemoveNoise(ckpt.morphology.open_kernel_px, ckpt.morphology.min_blob_px)
 
@@ -45,8 +48,9 @@ class LaneBinary(nn.Module):
         """Soft-mode sigmoid temperature on the 0-255 scale (annealed while fitting)."""
         self.gradient.temperature = temperature
         self.color.params.temperature = temperature
-        if self.marking is not None:
-            self.marking.temperature = temperature
+        for op in (self.marking, self.edge):
+            if op is not None:
+                op.temperature = temperature
 
     def forward(self, rgb: torch.Tensor, mode: str = "hard") -> torch.Tensor:
         masks = []
@@ -56,6 +60,8 @@ class LaneBinary(nn.Module):
             masks.append(self.color(rgb, mode))
         if self.use_marking:
             masks.append(self.marking(rgb, mode))
+        if self.use_edge:
+            masks.append(self.edge(rgb, mode))
         binary = union(masks, mode) if masks else torch.zeros_like(rgb[:, :1])
         if self.roi.shape[-2:] != binary.shape[-2:]:
             raise ValueError(f"frame size {tuple(binary.shape[-2:][::-1])} does not match the "

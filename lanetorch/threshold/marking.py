@@ -84,9 +84,9 @@ def row_windows(px_per_m: np.ndarray, width_m: tuple[float, float], side_m: floa
     return groups
 
 
-def _contrast_np(c, left, right, dark_offset: float) -> np.ndarray:
-    side = np.maximum(left, right)
-    return np.clip(100.0 * (c - side) / (side + dark_offset), 0.0, 255.0)
+def _contrast(c, left, right, dark_offset: float, lib=np):
+    side = lib.maximum(left, right)
+    return (100.0 * (c - side) / (side + dark_offset)).clip(0.0, 255.0)
 
 
 def _window_np(P: np.ndarray, r: int, w: int, lo: int, hi: int) -> np.ndarray:
@@ -96,37 +96,35 @@ def _window_np(P: np.ndarray, r: int, w: int, lo: int, hi: int) -> np.ndarray:
     return (P[:, r + hi + 1:r + hi + 1 + w] - P[:, r + lo:r + lo + w]) / float(hi - lo + 1)
 
 
-def marking_strength_np(grey: np.ndarray, groups, dark_offset: float,
-                        rows: tuple[int, int] | None = None) -> np.ndarray:
-    """The filter on a (H, W) uint8 grey image: float64 (H, W) in [0, 255], 0 on rows not
-    in ``groups``. ``rows`` (y0, y1): compute only those rows (others stay 0)."""
+def row_filter_np(grey: np.ndarray, groups, combine, rows: tuple[int, int] | None = None
+                  ) -> np.ndarray:
+    """Apply ``combine(mean, a, b, s)`` to every group of rows of a (H, W) uint8 image:
+    ``mean(lo, hi)`` is the (n, W) float64 mean over ``[u + lo, u + hi]`` of each pixel
+    ``u`` of the group's rows (reflect-101 border; exact integer sums). Returns float64
+    (H, W), 0 on rows outside the groups or ``rows`` (y0, y1)."""
     h, w = grey.shape
     y0, y1 = rows if rows is not None else (0, h)
     out = np.zeros((h, w), np.float64)
     reach = max((g[3] + g[4] for g in groups), default=0)
+    r = min(reach, w - 1)
     for v0, v1, a, b, s in groups:
         v0, v1 = max(v0, y0), min(v1, y1)
         if v1 <= v0:
             continue
-        r = min(reach, w - 1)
         band = grey[v0:v1]
         if r > 0:
             band = np.pad(band, ((0, 0), (r, r)), mode="reflect")
         # prefix sums: P[:, k] = sum of the first k padded pixels (exact in int64)
         P = np.zeros((v1 - v0, band.shape[1] + 1), np.int64)
         np.cumsum(band, axis=1, out=P[:, 1:])
-
-        c = _window_np(P, r, w, -a, a)
-        left, right = _window_np(P, r, w, -b - s + 1, -b), _window_np(P, r, w, b, b + s - 1)
-        out[v0:v1] = _contrast_np(c, left, right, dark_offset)
+        out[v0:v1] = combine(lambda lo, hi, P=P: _window_np(P, r, w, lo, hi), a, b, s)
     return out
 
 
-def marking_strength(grey: torch.Tensor, groups, dark_offset: float,
-                     mode: str = "hard") -> torch.Tensor:
-    """The filter on grey (B, 1, H, W) on 0-255 -> (B, 1, H, W) in [0, 255]; hard mode
-    floors, as the uint8 features do. Differentiable in ``grey`` in soft mode."""
-    b_, _, h, w = grey.shape
+def row_filter(grey: torch.Tensor, groups, combine) -> torch.Tensor:
+    """:func:`row_filter_np` on (B, 1, H, W) float grey on 0-255 -> float64, in torch
+    (differentiable in ``grey``); the same sums and float64 arithmetic."""
+    w = grey.shape[-1]
     out = torch.zeros_like(grey, dtype=torch.float64)
     reach = max((g[3] + g[4] for g in groups), default=0)
     r = min(reach, w - 1)
@@ -136,16 +134,32 @@ def marking_strength(grey: torch.Tensor, groups, dark_offset: float,
     for v0, v1, a, b, s in groups:
         rows = P[..., v0:v1, :]
 
-        def window(lo: int, hi: int, rows=rows) -> torch.Tensor:
+        def mean(lo: int, hi: int, rows=rows) -> torch.Tensor:
             lo, hi = max(lo, -r), min(hi, r)
             return (rows[..., r + hi + 1:r + hi + 1 + w] - rows[..., r + lo:r + lo + w]) \
                 / float(hi - lo + 1)
 
-        c, left, right = window(-a, a), window(-b - s + 1, -b), window(b, b + s - 1)
-        side = torch.maximum(left, right)
-        q = (100.0 * (c - side) / (side + dark_offset)).clamp(0.0, 255.0)
-        out[..., v0:v1, :] = q
-    out = out.to(grey.dtype)
+        out[..., v0:v1, :] = combine(mean, a, b, s)
+    return out
+
+
+def marking_strength_np(grey: np.ndarray, groups, dark_offset: float,
+                        rows: tuple[int, int] | None = None) -> np.ndarray:
+    """The filter on a (H, W) uint8 grey image: float64 (H, W) in [0, 255], 0 on rows not
+    in ``groups``. ``rows`` (y0, y1): compute only those rows (others stay 0)."""
+    def combine(mean, a, b, s):
+        return _contrast(mean(-a, a), mean(-b - s + 1, -b), mean(b, b + s - 1), dark_offset)
+    return row_filter_np(grey, groups, combine, rows)
+
+
+def marking_strength(grey: torch.Tensor, groups, dark_offset: float,
+                     mode: str = "hard") -> torch.Tensor:
+    """The filter on grey (B, 1, H, W) on 0-255 -> (B, 1, H, W) in [0, 255]; hard mode
+    floors, as the uint8 features do. Differentiable in ``grey`` in soft mode."""
+    def combine(mean, a, b, s):
+        return _contrast(mean(-a, a), mean(-b - s + 1, -b), mean(b, b + s - 1), dark_offset,
+                         torch)
+    out = row_filter(grey, groups, combine).to(grey.dtype)
     return torch.floor(out) if mode == "hard" else out
 
 
