@@ -67,6 +67,11 @@ class FitConfig:
     # edge where a dash still resolves; `lanetorch fit`'s default)
     bev_range: str = "init"
     hood_rows_px: int = 0
+    # last stage: bands switched and moved while the lanes the head finds on the fit
+    # frames improve (training.detection); the bands it may switch on are those whose
+    # planes the frames carry
+    tune_detection: bool = False
+    detection_tol_m: float = 0.3
 
 
 @dataclass
@@ -77,6 +82,7 @@ class FitResult:
     before: dict = field(default_factory=dict)
     after: dict = field(default_factory=dict)
     selection: list[dict] = field(default_factory=list)   # Fitter.select_bands' steps
+    detection: list = field(default_factory=list)   # Fitter.tune_detection's trace
 
 
 def parameter_summary(ckpt: Checkpoint) -> dict:
@@ -130,6 +136,7 @@ class Fitter:
             for n in BAND_RANGES if n in on or
             (config.select_bands and n in config.candidate_bands)}
         self.selection: list[dict] = []
+        self.detection_trace: list = []
         self.pose = CameraPose.from_checkpoint(init)
         self.rng = np.random.default_rng(config.seed)
         torch.manual_seed(config.seed)
@@ -388,9 +395,40 @@ class Fitter:
         if self.cfg.fit_geometry and self.cfg.polish_iterations > 0:
             history["polish"] = self.polish()
         ckpt = self.checkpoint()
+        if self.cfg.tune_detection and self.cfg.fit_thresholds:
+            ckpt = self.tune_detection(ckpt, history)
         return FitResult(ckpt, history, time.perf_counter() - start,
                          parameter_summary(self.init), parameter_summary(ckpt),
-                         self.selection)
+                         self.selection, self.detection_trace)
+
+    def current_thresholds(self):
+        """``self.th`` with the fitted edges of every band that has parameters."""
+        th = copy.deepcopy(self.th)
+        for n, b in self.bounds.items():
+            band = getattr(th, n)
+            lo, hi = (float(v) for v in b.detach())
+            setattr(th, n, Band(lo, hi, band.enabled))
+        return th
+
+    def tune_detection(self, ckpt: Checkpoint, history: dict) -> Checkpoint:
+        """The detection-in-the-loop stage (:mod:`training.detection`) on the fitted
+        checkpoint's geometry; its trace goes into ``history['detection']`` and
+        ``self.detection_trace``."""
+        from training.detection import DetectionScorer, tune_for_detection
+
+        scorer = DetectionScorer(ckpt, self.frames, self.names, self.cfg.detection_tol_m)
+        planes = set(self.names)
+        candidates = tuple(n for n in BAND_RANGES if n in planes or
+                           (n == "color" and "color" in planes) or
+                           (n == "yellow_h" and "yellow_h" in planes))
+        tuned, trace = tune_for_detection(self.current_thresholds(), scorer, candidates)
+        self.detection_trace = trace
+        history["detection"] = [t[2] for t in trace]
+        th = copy.deepcopy(ckpt.thresholds)
+        for n in BAND_RANGES:
+            b = getattr(tuned, n)
+            setattr(th, n, Band(round(b.low, 3), round(b.high, 3), b.enabled))
+        return dataclasses.replace(ckpt, thresholds=th)
 
     def roll_prior(self) -> torch.Tensor:
         """A weak pull of the roll towards level, for real labels only. With two lanes and

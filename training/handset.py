@@ -11,29 +11,65 @@ from pathlib import Path
 
 import numpy as np
 
-from lanetorch.checkpoint import Band, Checkpoint, LineFitParams, Thresholds, from_camera
+from lanetorch.checkpoint import (
+    Band,
+    Checkpoint,
+    LineFitParams,
+    Morphology,
+    Thresholds,
+    from_camera,
+)
+from lanetorch.geometry.camera import bev_range_m
 from synthetic_data.scenarios import SCENARIOS
 
 CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
 
 
+def real_road_thresholds() -> Thresholds:
+    """The start for real roads: bands that do not depend on the frame's strongest edge or
+    on the light. The marking-width filter (a stripe 8-35 cm wide, at least 30 % brighter
+    than the road beside it) and the relative lateral gradient (a step of at least 40 % of
+    the local level) are on; the road-edge filter and the colour bands start off, with
+    their edges where a fit that switches them on begins its search."""
+    return Thresholds(gradient=Band(40.0, 255.0), gradient_mode="x", gradient_scale="relative",
+                      marking=Band(30.0, 255.0), edge=Band(40.0, 255.0, enabled=False),
+                      color=Band(100.0, 255.0, enabled=False),
+                      white_l=Band(200.0, 255.0, enabled=False),
+                      yellow_h=Band(15.0, 35.0, enabled=False))
+
+
+def real_road_head(**changes) -> LineFitParams:
+    """The head for real roads (the assignment's windows and checks, with these changes):
+    lane bases at the nearest significant peak, of up to 3 per side; lanes fitted as
+    parallel curves whose width may change as a 1.5 degree pitch error makes it; pixels
+    further than 0.3 m from a first fit dropped; urban lanes from 2.2 m (to a kerb up to
+    5.5 m) wide."""
+    params = dict(base_peak_share=0.1, couple_windows=True, base_candidates=3,
+                  max_pitch_error_rad=float(np.radians(1.5)), joint_fit=True,
+                  outlier_px=32.0, lane_width_m=(2.2, 5.5))
+    params.update(changes)
+    return LineFitParams(**params)
+
+
 def highway() -> Checkpoint:
     """KITTI-style car camera, 1242x375: KITTI's published intrinsics, camera 1.65 m up,
-    level. The bird's-eye extent is the synthetic scenario's, so fitted checkpoints and the
-    generator's labels compare directly."""
+    level. The bird's-eye view is 12 m wide at 3 cm and 5 cm per pixel, from where the
+    bottom row meets the road to where a 3 m dash still spans 4 rows
+    (:func:`lanetorch.geometry.camera.bev_range_m`); in it, pixels in runs shorter than
+    0.5 m along the road are dropped."""
     camera = {"fx": 721.5, "fy": 721.5, "cx": 609.6, "cy": 172.9, "pitch": 0.0, "yaw": 0.0,
               "roll": 0.0, "height_m": 1.65}
     w, h = 1242, 375
     roi = np.array([[0, h - 1], [w - 1, h - 1], [w - 1, 185], [0, 185]], float)
-    bev = SCENARIOS["highway"].bev
+    mpp = SCENARIOS["highway"].bev.metres_per_pixel
+    z_near, z_far = bev_range_m(camera, (w, h))
     # +-6 m of road holds the neighbour lanes: a solid line one lane out must not win the
     # histogram over a dashed ego line
-    # windows coupled across lanes: a dashed ego line on a curve is followed between dashes
-    lf = LineFitParams(base_peak_share=0.1, couple_windows=True)
-    return from_camera("highway-handset", (w, h), bev.bev_size, bev.metres_per_pixel,
-                       bev.z_near_m, camera, line_fit=lf,
-                       thresholds=Thresholds(), roi=roi,
-                       notes="hand-set from the assignment defaults (Sobel 25-100, S 100-255)")
+    bev_size = (400, int(round((z_far - z_near) / mpp[1])))
+    return from_camera("highway-handset", (w, h), bev_size, mpp, z_near, camera,
+                       line_fit=real_road_head(), thresholds=real_road_thresholds(),
+                       roi=roi, morphology=Morphology(bev_min_length_m=0.5),
+                       notes="hand-set: KITTI's camera, the real-road bands and head")
 
 
 def gem() -> Checkpoint:
@@ -73,8 +109,8 @@ def culane() -> Checkpoint:
     z_near = camera.pop("z_near_m")
     return from_camera("culane-handset", moved.image_size, (300, moved.bev_size[1]),
                        moved.metres_per_pixel, z_near, camera, thresholds=moved.thresholds,
-                       roi=moved.roi,
-                       line_fit=LineFitParams(base_peak_share=1.0, couple_windows=True),
+                       roi=moved.roi, morphology=moved.morphology,
+                       line_fit=real_road_head(base_peak_share=1.0),
                        notes="the highway hand-set start adapted to 1640x590 (CULane)")
 
 

@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
     p.add_argument("--select-bands", action="store_true",
                    help="fit which threshold bands are on as well as their edges")
+    p.add_argument("--tune-detection", action="store_true",
+                   help="last, switch and move bands while the lanes found on the fit "
+                        "frames improve (slower; see docs/fitting.md)")
     p.add_argument("--bev-range", choices=["camera", "init"], default="camera",
                    help="bird's-eye range of the result: from the fitted camera (near edge "
                         "at the image's bottom row, far edge where a 3 m dash still spans "
@@ -66,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = FitConfig(steps=args.steps, seed=args.seed,
                         fit_thresholds=not args.geometry_only,
                         fit_geometry=not args.thresholds_only,
-                        select_bands=args.select_bands, bev_range=args.bev_range)
+                        select_bands=args.select_bands, bev_range=args.bev_range,
+                        tune_detection=args.tune_detection)
         # the frames' feature planes: every candidate band's when the bands are fitted
         features_for = init
         if cfg.select_bands:
@@ -101,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
         # for the thresholds are those the bird's-eye view sees. So the geometry first (the
         # labelled polylines alone), then the thresholds over the view it gives.
         stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0,
-                                                      select_bands=False))
+                                                      select_bands=False,
+                                                      tune_detection=False))
         before = stage.before
         init = stage.checkpoint
         features_for = init
@@ -123,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
               "format": "synthetic" if args.render else args.format,
               "init": args.init, "frames": [f.source for f in frames],
               "seconds": round(result.seconds, 2), "config": dataclasses.asdict(cfg),
-              "band_selection": result.selection,
+              "band_selection": result.selection, "detection_tuning": result.detection,
               "before": result.before, "after": result.after,
               "loss": {k: [round(v, 6) for v in vals] for k, vals in result.history.items()}}
     write_report(f"{stem}.report.json", report)

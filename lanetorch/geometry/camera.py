@@ -167,3 +167,24 @@ def bev_range_m(camera: dict[str, float], image_size: tuple[int, int],
             lo, hi = (mid, hi) if rows_per_dash_at(mid) >= rows_per_dash else (lo, mid)
         z_far = lo
     return round(z_near, 1), math.floor(z_far * 10.0 + 1e-9) / 10.0
+
+
+def front_sign(image_to_bev: np.ndarray) -> float:
+    """The sign of ``w`` in ``image_to_bev @ (u, v, 1)`` for image points in front of the
+    camera. A homography is defined up to scale, so after normalising ``H[2, 2] = 1`` the
+    road may lie on either side; the bird's-eye view's own pixels are in front."""
+    H = np.asarray(image_to_bev, np.float64)
+    p = np.linalg.solve(H, np.array([0.0, 0.0, 1.0]))
+    return 1.0 if p[2] > 0 else -1.0
+
+
+def image_points_to_bev(image_to_bev: np.ndarray, points_px: np.ndarray) -> np.ndarray:
+    """Bird's-eye pixels (N, 2) of image points (N, 2); NaN for points that do not lie on
+    the road in front of the camera (above the horizon)."""
+    H = np.asarray(image_to_bev, np.float64)
+    pts = np.asarray(points_px, np.float64).reshape(-1, 2)
+    p = np.c_[pts, np.ones(len(pts))] @ H.T
+    ok = p[:, 2] * front_sign(H) > 1e-12
+    out = np.full((len(pts), 2), np.nan)
+    out[ok] = p[ok, :2] / p[ok, 2:3]
+    return out

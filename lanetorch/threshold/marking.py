@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from lanetorch.geometry.camera import front_sign
 from lanetorch.threshold.color import grey_255
 
 
@@ -50,10 +51,7 @@ def lateral_px_per_m(image_to_bev: np.ndarray, metres_per_pixel: tuple[float, fl
     v = np.arange(h, dtype=np.float64)
     ends = [np.stack([np.full(h, w / 2.0 + du), v, np.ones(h)], axis=1) @ H.T
             for du in (-0.5, 0.5)]
-    # H is defined up to scale: the side of the horizon the road is on has the sign of
-    # the bird's-eye origin's image point
-    origin = np.linalg.solve(H, np.array([0.0, 0.0, 1.0]))
-    front = np.sign((H @ (origin / origin[2]))[2])
+    front = front_sign(H)
     ok = (ends[0][:, 2] * front > 1e-12) & (ends[1][:, 2] * front > 1e-12)
     out = np.zeros(h)
     a = ends[0][ok, :2] / ends[0][ok, 2:3]

@@ -1,0 +1,174 @@
+"""Thresholds chosen by the lanes they make the head find (detection in the loop).
+
+The pixel losses of :mod:`training.losses` judge a threshold by how many lane and
+background pixels it gets right. What a user cares about is whether the head then finds
+the lanes: a band that lights a few hundred pixels of concrete texture between the lanes
+costs little pixel F1 and can pull every sliding window off the lines. So the last stage
+of a fit scores settings by detection itself: for each fit frame, the hard-mode binary of
+its precomputed features, the region of interest and the opening, the warp, the
+bird's-eye length filter and a fresh lane tracker, exactly as inference runs them; the
+score is the share of the labelled ego-lane points, within the bird's-eye range, that a
+found lane passes within ``tol_m`` of (0 for a frame without lanes). A coordinate search
+then switches bands on and off and moves their edges while the score improves.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lanetorch.checkpoint import Band, Checkpoint
+from lanetorch.geometry.camera import image_points_to_bev
+from lanetorch.lanes.tracker import LaneTracker
+from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
+from lanetorch.threshold.roi import roi_mask_u8
+
+TOL_M = 0.3
+
+
+@dataclass
+class _Frame:
+    planes: dict[str, np.ndarray]          # uint8 (H, W) per feature plane
+    ego_bev: list[np.ndarray] | None       # (N, 2) bird's-eye (u, v) of each ego lane
+
+
+class DetectionScorer:
+    """Scores threshold settings on fit frames by the lanes the head finds.
+
+    Args:
+        ckpt: the geometry, region of interest, morphology and head to score with.
+        frames: :class:`training.dataset.FitFrame` with features named by ``names``.
+        names: the feature planes' names (:func:`training.features.feature_names`).
+    """
+
+    def __init__(self, ckpt: Checkpoint, frames, names: list[str], tol_m: float = TOL_M):
+        self.ckpt, self.tol_m = ckpt, tol_m
+        w, h = ckpt.image_size
+        wb, hb = ckpt.bev_size
+        # the opening and blob removal act on the whole frame, so the region is too
+        self.roi = roi_mask_u8(ckpt.image_size, ckpt.roi)
+        self.H = np.asarray(ckpt.image_to_bev, np.float64)
+        self.len_px = bev_length_px(ckpt)
+        self.frames: list[_Frame] = []
+        for f in frames:
+            planes = {n: f.features[i].numpy() for i, n in enumerate(names)}
+            ego = None
+            if f.ego is not None:
+                ego = []
+                for pts in f.ego:
+                    uv = image_points_to_bev(self.H, pts)
+                    keep = np.isfinite(uv).all(1) & (uv[:, 1] >= 0) & (uv[:, 1] <= hb - 1) \
+                        & (uv[:, 0] >= 0) & (uv[:, 0] <= wb - 1)
+                    ego.append(uv[keep])
+                if min(len(e) for e in ego) < 2:
+                    ego = None
+            self.frames.append(_Frame(planes, ego))
+        self.scored = [f for f in self.frames if f.ego_bev is not None]
+
+    def binary(self, frame: _Frame, th) -> np.ndarray:
+        """The hard-mode combined binary (H, W) uint8 0/1 of one frame's planes."""
+        out = np.zeros(self.roi.shape, np.uint8)
+
+        def level_band(plane, b):
+            lo, hi = int(np.ceil(b.low)), int(np.floor(b.high))
+            if lo > hi or lo > 255 or hi < 0:
+                return np.zeros_like(out)
+            return cv2.inRange(plane, max(lo, 0), min(hi, 255)) >> 7
+
+        for name in ("gradient", "marking", "edge", "white_l"):
+            b = getattr(th, name)
+            if b.enabled:
+                out |= level_band(frame.planes[name], b)
+        if th.color.enabled:
+            out |= level_band(frame.planes["color"], th.color)
+        if th.yellow_h.enabled:
+            hue = level_band(frame.planes["yellow_h"], th.yellow_h)
+            sat = level_band(frame.planes["yellow_s"], Band(th.yellow_s_min, 255.0))
+            out |= hue & sat
+        out &= self.roi
+        m = self.ckpt.morphology
+        if m.open_kernel_px > 1:
+            k = m.open_kernel_px
+            r0 = (k - 1) // 2
+            kernel = np.ones((k, k), np.uint8)
+            out = cv2.dilate(cv2.erode(out, kernel, anchor=(r0, r0)), kernel,
+                             anchor=(k - 1 - r0, k - 1 - r0))
+        if m.min_blob_px > 0:
+            out = remove_small_blobs(out, m.min_blob_px)
+        return out
+
+    def bev(self, frame: _Frame, th) -> np.ndarray:
+        wb, hb = self.ckpt.bev_size
+        warped = cv2.warpPerspective(self.binary(frame, th) * np.uint8(255), self.H, (wb, hb),
+                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        bev = (warped >= 128).astype(np.uint8)
+        return bev_length_filter(bev, self.len_px) if self.len_px > 1 else bev
+
+    def frame_score(self, frame: _Frame, th) -> float:
+        ck = self.ckpt
+        tracker = LaneTracker(ck.line_fit, ck.bev_size, ck.metres_per_pixel,
+                              (ck.camera or {}).get("height_m"))
+        res = tracker.update(self.bev(frame, th))
+        if not res.detected:
+            return 0.0
+        mx = ck.metres_per_pixel[0]
+        shares = []
+        for coeffs, lab in zip((res.left, res.right), frame.ego_bev, strict=True):
+            err = np.abs(np.polyval(coeffs, lab[:, 1]) - lab[:, 0]) * mx
+            shares.append(float(np.mean(err <= self.tol_m)))
+        return float(np.mean(shares))
+
+    def score(self, th) -> float:
+        """Mean over the frames with ego labels of :meth:`frame_score`."""
+        if not self.scored:
+            return 0.0
+        return float(np.mean([self.frame_score(f, th) for f in self.scored]))
+
+
+def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
+                       sweeps: int = 3, min_gain: float = 0.005,
+                       steps: tuple[float, ...] = (4.0, 8.0, 16.0, 32.0)) -> tuple[object, list]:
+    """Coordinate search on the detection score: each candidate band in turn is switched
+    on or off, or has its low or high edge moved by one of ``steps`` (0-255 levels; hue
+    by half), keeping the best change that gains at least ``min_gain``; up to ``sweeps``
+    rounds. Returns the thresholds and the trace [(band, change, score)]."""
+    th = copy.deepcopy(th)
+    best = scorer.score(th)
+    trace: list = [("start", "", round(best, 4))]
+    for _ in range(sweeps):
+        improved = False
+        for name in candidates:
+            top = 180.0 if name == "yellow_h" else 255.0
+            scale = 0.5 if name == "yellow_h" else 1.0
+            band = getattr(th, name)
+            options = [Band(band.low, band.high, not band.enabled)]
+            if band.enabled:
+                for d in steps:
+                    d *= scale
+                    for lo, hi in ((band.low - d, band.high), (band.low + d, band.high),
+                                   (band.low, band.high - d), (band.low, band.high + d)):
+                        lo, hi = max(0.0, lo), min(top, hi)
+                        if hi - lo >= 1.0:
+                            options.append(Band(lo, hi, True))
+            choice = None
+            for opt in options:
+                setattr(th, name, opt)
+                if not any(getattr(th, n).enabled for n in candidates):
+                    continue
+                s = scorer.score(th)
+                if s > best + min_gain and (choice is None or s > choice[0]):
+                    choice = (s, opt)
+            setattr(th, name, band)
+            if choice is not None:
+                best, opt = choice
+                setattr(th, name, opt)
+                change = ("on" if opt.enabled and not band.enabled else
+                          "off" if not opt.enabled else f"{opt.low:.0f}-{opt.high:.0f}")
+                trace.append((name, change, round(best, 4)))
+                improved = True
+        if not improved:
+            break
+    return th, trace
