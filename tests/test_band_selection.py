@@ -19,7 +19,7 @@ def start():
     ckpt = copy.deepcopy(load_preset("highway-handset"))
     t = ckpt.thresholds
     # yellow only (HLS S): blind to white lines, which most of these frames have
-    t.gradient.enabled = False
+    t.gradient.enabled = t.marking.enabled = t.edge.enabled = False
     t.color = Band(150.0, 255.0, True)
     return ckpt
 
