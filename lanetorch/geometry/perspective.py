@@ -1,10 +1,21 @@
-"""Perspective transform to the bird's-eye view, differentiable in the source points."""
+"""Perspective transform to the bird's-eye view, differentiable in the source points.
+
+The matrix comes from ``kornia.geometry.transform.get_perspective_transform`` and the warp
+is ``kornia.geometry.transform.warp_perspective`` where the whole view lies in front of
+the camera. Where part of it lies beyond the horizon (a pose far off while fitting, a view
+reaching behind the camera) the sampling positions are computed here, because there
+``warp_perspective``, like ``cv2.warpPerspective``, divides by a negative ``w`` and samples
+the mirror image of the road behind the camera; this module samples nothing there
+(``tests/test_kornia_ops.py::test_warp_beyond_the_horizon_samples_nothing``).
+
+Kornia is imported inside the functions: the OpenCV inference path uses
+:func:`source_positions` and never needs it (~0.15 s).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 
@@ -27,7 +38,10 @@ def perspective_matrices(src_points: torch.Tensor, dst_points: torch.Tensor
 def sampling_grid(image_to_bev: torch.Tensor, image_size: tuple[int, int],
                   bev_size: tuple[int, int]) -> torch.Tensor:
     """``grid_sample`` grid (1, Hb, Wb, 2): for each bird's-eye pixel, where it comes from
-    in the image, in normalised [-1, 1] coordinates (pixel centres, align_corners=True)."""
+    in the image, in normalised [-1, 1] coordinates (pixel centres, align_corners=True);
+    beyond the horizon far outside, so that it samples nothing."""
+    import kornia
+
     wb, hb = bev_size
     w, h = image_size
     Minv = torch.linalg.inv(image_to_bev.to(torch.float64))
@@ -39,8 +53,19 @@ def sampling_grid(image_to_bev: torch.Tensor, image_size: tuple[int, int],
     xy = p[..., :2] / p[..., 2:3]
     # points beyond the horizon must sample nothing
     xy = torch.where(p[..., 2:3] > 0, xy, torch.full_like(xy, -1e6))
-    norm = torch.stack([xy[..., 0] * 2 / (w - 1) - 1, xy[..., 1] * 2 / (h - 1) - 1], dim=-1)
-    return norm.unsqueeze(0)
+    return kornia.geometry.conversions.normalize_pixel_coordinates(xy, h, w).unsqueeze(0)
+
+
+def in_front_of_camera(image_to_bev: torch.Tensor, bev_size: tuple[int, int]) -> bool:
+    """Whether every bird's-eye pixel of ``bev_size`` comes from in front of the camera:
+    the homogeneous ``w`` of ``image_to_bev^-1 (u, v, 1)`` is affine in ``(u, v)``, so its
+    sign at the four corners decides."""
+    wb, hb = bev_size
+    Minv = torch.linalg.inv(image_to_bev.detach().to(torch.float64))
+    Minv = Minv / Minv[2, 2]
+    corners = torch.tensor([[0.0, 0.0, 1.0], [wb - 1.0, 0.0, 1.0], [0.0, hb - 1.0, 1.0],
+                            [wb - 1.0, hb - 1.0, 1.0]], dtype=torch.float64)
+    return bool(((corners @ Minv[2]) > 0).all())
 
 
 def source_positions(image_to_bev: np.ndarray, bev_size: tuple[int, int]
@@ -64,14 +89,25 @@ def source_positions(image_to_bev: np.ndarray, bev_size: tuple[int, int]
 def warp_to_bev(image: torch.Tensor, image_to_bev: torch.Tensor, bev_size: tuple[int, int],
                 grid: torch.Tensor | None = None) -> torch.Tensor:
     """Warp (B, C, H, W) to the bird's-eye view (B, C, Hb, Wb), bilinear, zeros outside,
-    as ``cv2.warpPerspective(img, M, bev_size)``. Pass a precomputed ``grid`` to skip
-    recomputing it (hard mode, fixed geometry)."""
+    as ``cv2.warpPerspective(img, M, bev_size)``: ``kornia.geometry.transform.
+    warp_perspective`` when the whole view is in front of the camera, else
+    ``kornia.geometry.transform.remap`` over :func:`sampling_grid` (nothing beyond the
+    horizon). Pass a precomputed ``grid`` to skip recomputing it (hard mode, fixed
+    geometry)."""
+    import kornia
+
     h, w = image.shape[-2:]
+    wb, hb = bev_size
+    if grid is None and in_front_of_camera(image_to_bev, bev_size):
+        M = image_to_bev.to(image.dtype).expand(image.shape[0], 3, 3)
+        return kornia.geometry.transform.warp_perspective(
+            image, M, (hb, wb), mode="bilinear", padding_mode="zeros", align_corners=True)
     if grid is None:
         grid = sampling_grid(image_to_bev, (w, h), bev_size)
     grid = grid.to(image.dtype).expand(image.shape[0], -1, -1, -1)
-    return F.grid_sample(image, grid, mode="bilinear", padding_mode="zeros",
-                         align_corners=True)
+    return kornia.geometry.transform.remap(image, grid[..., 0], grid[..., 1], mode="bilinear",
+                                           padding_mode="zeros", align_corners=True,
+                                           normalized_coordinates=True)
 
 
 class PerspectiveTransform(nn.Module):

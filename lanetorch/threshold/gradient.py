@@ -1,4 +1,5 @@
-"""Gradient threshold: Sobel on grey, scaled per frame to 0-255, then a band.
+"""Gradient threshold: Sobel on grey (``kornia.filters.filter2d`` with OpenCV's kernels),
+scaled per frame to 0-255, then a band.
 
 Example:
     >>> import torch
@@ -12,9 +13,8 @@ from __future__ import annotations
 import functools
 
 import cv2
-import numpy as np
+import kornia
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from lanetorch.checkpoint import Thresholds
@@ -25,33 +25,40 @@ _EPS = 1e-6
 
 
 @functools.lru_cache(maxsize=8)
-def _deriv_kernels(ksize: int) -> tuple[np.ndarray, np.ndarray]:
-    """(derivative, smoothing) 1-D kernels of OpenCV's Sobel of size ``ksize``."""
-    d, s = cv2.getDerivKernels(1, 0, ksize)
-    return d.ravel().astype(np.float32), s.ravel().astype(np.float32)
-
-
-def _separable(pad: torch.Tensor, along_x: np.ndarray, along_y: np.ndarray, h: int,
-               w: int) -> torch.Tensor:
-    """Sum of shifted slices of ``pad``: the separable filter ``along_y (x) along_x``.
-    Kernels of length 1 are centred in the padding. Slices beat ``conv2d`` for these tiny
-    integer kernels (5x faster on CPU, bit-identical)."""
-    ry, rx = (pad.shape[-2] - h) // 2, (pad.shape[-1] - w) // 2
-    oy, ox = ry - len(along_y) // 2, rx - len(along_x) // 2
-    rows = sum(float(kx) * pad[..., :, ox + i:ox + i + w]
-               for i, kx in enumerate(along_x) if kx)
-    return sum(float(ky) * rows[..., oy + j:oy + j + h, :] for j, ky in enumerate(along_y) if ky)
+def sobel_kernels(ksize: int) -> torch.Tensor:
+    """(2, k, k) float32: the x and y kernels of ``cv2.Sobel`` of size ``ksize`` (1, 3, 5
+    or 7; 1 is OpenCV's 3x1 / 1x3 derivative, centred in a 3x3). For 3 these are Kornia's
+    ``get_spatial_gradient_kernel2d("sobel", 1)``; Kornia has no larger first-order
+    Sobel, so those come from ``cv2.getDerivKernels``."""
+    if ksize == 3:
+        return kornia.filters.get_spatial_gradient_kernel2d("sobel", 1).to(torch.float32)
+    d, s = (torch.from_numpy(k.ravel()).to(torch.float32) for k in cv2.getDerivKernels(1, 0, ksize))
+    n = max(len(d), len(s))
+    d, s = (torch.nn.functional.pad(k, ((n - len(k)) // 2, (n - len(k)) // 2)) for k in (d, s))
+    # x derivative: derivative along columns, smoothing along rows (and vice versa for y)
+    return torch.stack([torch.outer(s, d), torch.outer(d, s)])
 
 
 def sobel_xy(grey: torch.Tensor, ksize: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sobel derivatives ``(gx, gy)`` of ``grey`` (B, 1, H, W), OpenCV's kernels and its
-    default ``BORDER_REFLECT_101`` border."""
-    d, s = _deriv_kernels(ksize)
-    r = max(len(d), len(s)) // 2
-    h, w = grey.shape[-2:]
-    pad = F.pad(grey, (r, r, r, r), mode="reflect")
-    # x derivative: derivative along columns, smoothing along rows (and vice versa for y)
-    return _separable(pad, d, s, h, w), _separable(pad, s, d, h, w)
+    """Sobel derivatives ``(gx, gy)``, each (B, 1, H, W), of ``grey`` (B, 1, H, W):
+    ``kornia.filters.filter2d`` with OpenCV's kernels and its default
+    ``BORDER_REFLECT_101`` border (Kornia's ``"reflect"``). On integer grey levels this is
+    ``cv2.Sobel`` bit for bit: every partial sum is an integer that float32 holds exactly.
+
+    Example:
+        >>> grey = torch.zeros(1, 1, 5, 5); grey[..., 3:] = 10.0
+        >>> gx, gy = sobel_xy(grey)
+        >>> gx[0, 0, 2].tolist(), float(gy.abs().max())
+        ([0.0, 0.0, 40.0, 40.0, 0.0], 0.0)
+    """
+    kernels = sobel_kernels(ksize)
+    b, _, h, w = grey.shape
+    # both derivatives in one grouped convolution: each frame twice, one kernel per copy
+    # (a batch of frames through one kernel runs several times slower on CPU)
+    pair = grey.expand(b, 2, h, w).reshape(2 * b, 1, h, w)
+    out = kornia.filters.filter2d(pair, kernels.repeat(b, 1, 1), border_type="reflect")
+    out = out.view(b, 2, h, w)
+    return out[:, :1], out[:, 1:]
 
 
 def scale_to_255(x: torch.Tensor, mode: str = "hard") -> torch.Tensor:
