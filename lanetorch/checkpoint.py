@@ -30,11 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from lanetorch.presets import PRESET_DIRS, preset_names, preset_path  # noqa: F401 (re-exported)
+
 FORMAT = "lanetorch-checkpoint/1"
-PRESET_DIRS = (
-    Path(__file__).resolve().parent / "presets",
-    Path(__file__).resolve().parent.parent / "checkpoints",
-)
 
 
 class CheckpointError(ValueError):
@@ -321,21 +319,12 @@ def load(path: str | Path) -> Checkpoint:
     return from_json(data, source=str(path))
 
 
-def preset_names() -> list[str]:
-    names = set()
-    for d in PRESET_DIRS:
-        if d.is_dir():
-            names.update(p.stem for p in d.glob("*.json"))
-    return sorted(names)
-
-
 def load_preset(name: str) -> Checkpoint:
-    """Load a shipped checkpoint by name (``highway``, ``gem``, ...)."""
-    for d in PRESET_DIRS:
-        p = d / f"{name}.json"
-        if p.is_file():
-            return load(p)
-    raise CheckpointError(f"unknown preset {name!r}; available: {', '.join(preset_names())}")
+    """Load a shipped checkpoint by name (``highway``, ``gem``, ...; :func:`preset_names`)."""
+    path = preset_path(name)
+    if path is None:
+        raise CheckpointError(f"unknown preset {name!r}; available: {', '.join(preset_names())}")
+    return load(path)
 
 
 def from_camera(name: str, image_size: tuple[int, int], bev_size: tuple[int, int],

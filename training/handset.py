@@ -78,6 +78,36 @@ def culane() -> Checkpoint:
                        notes="the highway hand-set start adapted to 1640x590 (CULane)")
 
 
+STARTS = ("highway-handset", "gem-handset", "culane-handset")
+
+
+def start_for(image_size: tuple[int, int] | None = None,
+              scenario: str | None = None) -> tuple[str, str]:
+    """The hand-set preset a fit starts from when none is named, and why (one phrase).
+
+    Synthetic frames: their scenario's start. Otherwise the start made for frames of
+    ``image_size`` (W, H); for any other size ``culane-handset``, a real car camera's pose
+    with a +-4.5 m bird's-eye view, which the fit first moves to that size
+    (``training.adapt``; docs/fitting.md fits TuSimple's 1280x720 frames from it).
+
+    Example:
+        >>> start_for(scenario="gem")
+        ('gem-handset', 'the gem scenario of the synthetic frames')
+        >>> start_for((1640, 590))[0], start_for((1280, 720))[0]
+        ('culane-handset', 'culane-handset')
+    """
+    from lanetorch.checkpoint import load_preset
+
+    if scenario is not None:
+        return f"{scenario}-handset", f"the {scenario} scenario of the synthetic frames"
+    w, h = image_size
+    for name in STARTS:
+        if tuple(load_preset(name).image_size) == (w, h):
+            return name, f"the hand-set start made for {w}x{h} frames"
+    return "culane-handset", (f"no hand-set start is made for {w}x{h} frames; a real car "
+                              "camera's, moved to that size")
+
+
 def main() -> None:
     for ckpt in (highway(), gem(), culane()):
         ckpt.save(CHECKPOINTS / f"{ckpt.name}.json")

@@ -7,9 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from lanetorch.conditioning.calibration import SizeMismatchWarning, calibrate
 from lanetorch.errors import InputError
-from lanetorch.io.frames import IMAGE_EXTENSIONS
 
 HELP = ("calibrate a camera from chessboard photos (OpenCV); writes camera_matrix, "
         "dist_coeffs, image_size and the RMS reprojection error as JSON")
@@ -33,6 +31,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # OpenCV is loaded here, not for --help
+    from lanetorch.conditioning.calibration import SizeMismatchWarning, calibrate
+    from lanetorch.io.frames import IMAGE_EXTENSIONS
+
     root = Path(args.images)
     if root.is_dir():
         paths = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS)

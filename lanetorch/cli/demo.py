@@ -10,10 +10,16 @@ HELP = "render a synthetic highway drive and detect lanes in it"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="demo_out", help="output folder")
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--preset", default="highway")
+    p.add_argument("--out", default="demo_out", metavar="DIR",
+                   help="output folder: input/ (the rendered drive), annotated.mp4, "
+                   "birdseye.mp4, the per-frame PNGs and lanes.jsonl")
+    p.add_argument("--seconds", type=float, default=10.0, metavar="S",
+                   help="length of the drive in seconds, at the scenario's 10 frames/s")
+    p.add_argument("--seed", type=int, default=1,
+                   help="scene generator seed: the same seed renders the same drive")
+    p.add_argument("--preset", default="highway", metavar="NAME",
+                   help="checkpoint to detect with (a 1242x375 one: the drive is the "
+                   "highway scenario)")
 
 
 def run(args: argparse.Namespace) -> int:

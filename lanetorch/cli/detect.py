@@ -10,54 +10,55 @@ import json
 import sys
 from pathlib import Path
 
-import cv2
-
-from lanetorch.checkpoint import CheckpointError
 from lanetorch.cli.common import add_checkpoint_arguments, checkpoint_from_args
 from lanetorch.errors import InputError
 from lanetorch.io.atomic import atomic_path
-from lanetorch.io.frames import Frame, iter_video, list_inputs, read_image, video_info
 from lanetorch.io.progress import Progress
-from lanetorch.io.rosbag import DEFAULT_TOPIC
-from lanetorch.io.video import VideoWriter
-from lanetorch.output.records import full_record
-from lanetorch.pipeline import LaneDetector
+
+# OpenCV, torch and rosbags are imported where they are used: `lanetorch detect --help`
+# must not load them
 
 HELP = "detect lanes in images, image folders, videos and ROS bags"
+DEFAULT_TOPIC = "camera/image_raw"  # lanetorch.io.rosbag.DEFAULT_TOPIC (tested equal)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+",
                    help="images, folders of images, videos, ROS1 .bag files, ROS2 bag folders")
     add_checkpoint_arguments(p)
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: lanes.jsonl, annotated/ and birdseye/ pictures or "
+                   "videos (bags: one folder each)")
     # Memory grows with the batch (about 55 MB per 1242x375 frame on CPU); 4 keeps a
     # detect run on such frames well under 1 GiB, and larger batches are not faster on CPU.
-    p.add_argument("--batch-size", type=int, default=4,
+    p.add_argument("--batch-size", type=int, default=4, metavar="N",
                    help="frames per tensor batch (default 4; memory grows with it)")
     p.add_argument("--backend", choices=["torch", "opencv"], default="opencv",
-                   help="opencv (default, fastest) or torch (the tensor ops in hard mode); "
-                   "both give the same masks")
+                   help="opencv (the default, fastest) or torch (the tensor ops in hard "
+                   "mode); both give the same masks")
     p.add_argument("--resize", action="store_true",
-                   help="resize frames of another size to the checkpoint's image_size")
+                   help="resize frames of another size to the checkpoint's image_size "
+                   "(lanes.jsonl points stay in the input's pixels). It does not make a preset "
+                   "fit another camera: the bird's-eye geometry is the preset's camera's")
     p.add_argument("--sequence", action="store_true",
                    help="treat the images as one sequence, in name order: temporal tracking "
                    "across them, and annotated.mp4 / birdseye.mp4 as for a video")
-    p.add_argument("--calibration", help="calibration JSON from `lanetorch calibrate`: "
-                   "undistort frames first")
-    p.add_argument("--fps", type=float, default=None, help="frame rate of output videos "
-                   "(default: the video's, or for a bag the rate of its header stamps)")
+    p.add_argument("--calibration", metavar="JSON",
+                   help="calibration JSON from `lanetorch calibrate`: undistort frames first")
+    p.add_argument("--fps", type=float, default=None, metavar="HZ",
+                   help="frame rate of output videos (default: the video's, or for a bag the "
+                   "rate of its header stamps; 10 for an image --sequence)")
     bags = p.add_argument_group("ROS bags")
-    bags.add_argument("--topic", default=DEFAULT_TOPIC,
+    bags.add_argument("--topic", default=DEFAULT_TOPIC, metavar="TOPIC",
                       help=f"image topic, leading slash optional (default {DEFAULT_TOPIC})")
-    bags.add_argument("--workers", type=int, default=1,
+    bags.add_argument("--workers", type=int, default=1, metavar="N",
                       help="bags processed in parallel processes (default 1)")
     bags.add_argument("--ray", metavar="auto|ADDRESS", default=None,
                       help="run one Ray task per bag: 'auto' joins the running cluster or "
                       "starts a local one; ADDRESS joins that cluster (needs lanetorch[ray])")
     bags.add_argument("--force", action="store_true",
                       help="redo bags whose output folder is already finished")
-    bags.add_argument("--summary-json", default=None,
+    bags.add_argument("--summary-json", default=None, metavar="FILE",
                       help="also write the per-bag summary as JSON to this file")
 
 
@@ -72,11 +73,13 @@ def _batches(frames, size):
         yield batch
 
 
-def run_frames(det: LaneDetector, frames, n_frames, lanes_file, desc, start_index=0,
+def run_frames(det, frames, n_frames, lanes_file, desc, start_index=0,
                on_result=None, batch_size=8) -> tuple[int, int]:
     """Run ``det`` over ``frames`` (iterable of :class:`Frame`), writing one JSON line per
     frame to ``lanes_file`` and calling ``on_result(frame, result)``; returns
     (frames, detected)."""
+    from lanetorch.output.records import full_record
+
     n = detected = 0
     with Progress(n_frames, desc) as bar:
         for batch in _batches(frames, batch_size):
@@ -93,6 +96,8 @@ def run_frames(det: LaneDetector, frames, n_frames, lanes_file, desc, start_inde
 
 
 def _write_png(path: Path, bgr) -> None:
+    import cv2
+
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), bgr):
             raise OSError(f"{path}: cannot write image")
@@ -113,6 +118,7 @@ def detect_bags(args: argparse.Namespace, ckpt, bags: list[Path],
 
 def detect(args: argparse.Namespace) -> int:
     from lanetorch.batch import expand_bag_folders
+    from lanetorch.io.frames import list_inputs
 
     ckpt = checkpoint_from_args(args)
     args.inputs = expand_bag_folders(args.inputs)
@@ -130,6 +136,10 @@ def detect(args: argparse.Namespace) -> int:
 
 
 def detect_frames(args: argparse.Namespace, ckpt) -> int:
+    from lanetorch.io.frames import Frame, iter_video, list_inputs, read_image, video_info
+    from lanetorch.io.video import VideoWriter
+    from lanetorch.pipeline import LaneDetector
+
     undistort = None
     if args.calibration:
         from lanetorch.conditioning.calibration import Undistorter
@@ -184,6 +194,8 @@ def detect_frames(args: argparse.Namespace, ckpt) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from lanetorch.checkpoint import CheckpointError
+
     try:
         return detect(args)
     except (InputError, CheckpointError) as exc:

@@ -13,19 +13,13 @@ import json
 import sys
 from pathlib import Path
 
-import cv2
-
 from lanetorch.errors import InputError
-from lanetorch.evaluation.evaluate import (
-    evaluate,
-    pair_records,
-    read_predictions,
-    scale_records,
-)
-from lanetorch.evaluation.worst_frames import worst_frames_image
 from lanetorch.io.atomic import atomic_path, atomic_write_text
-from lanetorch.io.labels import FORMATS, read_labels
 from lanetorch.io.progress import Progress
+
+# lanetorch.io.labels.FORMATS (tested equal); the readers load OpenCV, so they are
+# imported in run(): `lanetorch eval --help` must not load it
+FORMATS = ("culane", "tusimple-masks", "tusimple-json", "synthetic")
 
 HELP = "score lane predictions (lanes.jsonl) against CULane / TuSimple / synthetic labels"
 
@@ -36,18 +30,20 @@ def add_arguments(p) -> None:
                    help="labels: a CULane folder, a TuSimple mask folder (image/, "
                         "gt_instance_image/), a TuSimple label .json, or a synthetic folder")
     p.add_argument("--format", required=True, choices=FORMATS, help="label format")
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default: an 'eval' folder beside --pred)")
-    p.add_argument("--worst", type=int, default=6, help="frames in the worst-frames picture")
+    p.add_argument("--worst", type=int, default=6, metavar="N",
+                   help="frames in the worst-frames picture (0: no picture)")
     p.add_argument("--only-predicted", action="store_true",
                    help="score only the labelled frames that have a prediction record "
                         "(when detect ran on a subset)")
-    p.add_argument("--tile-width", type=int, default=640,
+    p.add_argument("--tile-width", type=int, default=640, metavar="PX",
                    help="width in pixels of each frame in the worst-frames picture")
     p.add_argument("--pred-size", default=None, metavar="WxH",
-                   help="pixel grid of the predicted points when it differs from the labelled "
-                        "images (detect --resize writes points at the checkpoint's image "
-                        "size, e.g. 1242x375); they are scaled to each image")
+                   help="only when detect ran on resized copies of the labelled images: "
+                        "the size of those copies; the points are scaled from it to each "
+                        "labelled image. Not for detect --resize, whose points are already "
+                        "in the input images' pixels")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -78,6 +74,17 @@ def _table(summary: dict) -> str:
 
 
 def run(args) -> int:
+    import cv2
+
+    from lanetorch.evaluation.evaluate import (
+        evaluate,
+        pair_records,
+        read_predictions,
+        scale_records,
+    )
+    from lanetorch.evaluation.worst_frames import worst_frames_image
+    from lanetorch.io.labels import read_labels
+
     try:
         frames = read_labels(args.labels, args.format)
         records = read_predictions(args.pred)

@@ -4,18 +4,11 @@ from __future__ import annotations
 
 import sys
 
-import cv2
-
-from lanetorch.conditioning.noise_study import (
-    DEFAULT_LEVELS,
-    Sweep,
-    best_settings,
-    make_figure,
-    run_study,
-    write_outputs,
-)
 from lanetorch.errors import InputError
-from lanetorch.io.frames import bgr_to_tensor, read_image
+
+# the keys of lanetorch.conditioning.noise_study.DEFAULT_LEVELS (tested equal); the study
+# loads torch, so it is imported in run(): `lanetorch filters --help` must not load it
+NOISE_KINDS = ("salt_and_pepper", "gaussian", "poisson", "speckle")
 
 HELP = ("noise study: add salt-and-pepper, Gaussian, Poisson and speckle noise, compare "
         "Gaussian and median filters by PSNR/SSIM, write tables and a figure")
@@ -26,14 +19,27 @@ def add_arguments(parser) -> None:
                         help="clean image(s) to add noise to")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="folder for results.csv, summary.csv, summary.md, figure.png")
-    parser.add_argument("--noise", nargs="+", choices=sorted(DEFAULT_LEVELS),
-                        default=list(DEFAULT_LEVELS), help="noise kinds (default: all)")
+    parser.add_argument("--noise", nargs="+", choices=sorted(NOISE_KINDS), metavar="KIND",
+                        default=list(NOISE_KINDS),
+                        help=f"noise kinds: {', '.join(NOISE_KINDS)} (default: all)")
     parser.add_argument("--max-width", type=int, default=1280, metavar="PX",
                         help="downscale wider images to this width first (default 1280)")
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
 
 
 def run(args) -> int:
+    import cv2
+
+    from lanetorch.conditioning.noise_study import (
+        DEFAULT_LEVELS,
+        Sweep,
+        best_settings,
+        make_figure,
+        run_study,
+        write_outputs,
+    )
+    from lanetorch.io.frames import bgr_to_tensor, read_image
+
     images = []
     for path in args.image:
         try:

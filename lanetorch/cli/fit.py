@@ -7,7 +7,6 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from lanetorch.checkpoint import CheckpointError, load, load_preset
 from lanetorch.errors import InputError
 
 HELP = "fit thresholds and bird's-eye geometry to labelled frames"
@@ -15,22 +14,32 @@ HELP = "fit thresholds and bird's-eye geometry to labelled frames"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", help="folder of labelled frames (with --format)")
+    src.add_argument("--data", metavar="DIR", help="folder of labelled frames (with --format)")
     src.add_argument("--render", choices=["highway", "gem"],
                      help="render --frames synthetic frames of this scenario in memory")
     p.add_argument("--format", choices=["synthetic", "culane", "tusimple-masks"],
-                   default="synthetic")
-    p.add_argument("--conditions", default=None,
+                   default="synthetic",
+                   help="label format of --data: a `lanetorch synth` folder, CULane "
+                   ".lines.txt files, or TuSimple instance masks")
+    p.add_argument("--conditions", default=None, metavar="SETS",
                    help="with --render: generator conditions, e.g. shadow:0.5,worn; several "
                    "sets separated by ';' split the frames between them (one drive each; "
                    "'clear' is none)")
-    p.add_argument("--init", required=True, help="starting checkpoint: a preset name or a file")
-    p.add_argument("--out", required=True, help="checkpoint JSON to write")
-    p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--frames", type=int, default=None, help="use the first K frames")
-    p.add_argument("--skip", type=int, default=0, help="skip this many frames first")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--lane-width-m", type=float, default=3.6,
+    p.add_argument("--init", default=None, metavar="PRESET|FILE",
+                   help="starting checkpoint: a preset name or a file (default: the hand-set "
+                   "start that fits the data: the --render scenario's or the synthetic "
+                   "folder's, else the one made for the frames' size, else culane-handset "
+                   "moved to that size; the choice is printed)")
+    p.add_argument("--out", required=True, metavar="JSON",
+                   help="checkpoint JSON to write; the report (.report.json) and the "
+                   "loss-curve picture (.loss.png) go beside it")
+    p.add_argument("--steps", type=int, default=300, metavar="N", help="optimisation steps")
+    p.add_argument("--frames", type=int, default=None, metavar="K",
+                   help="use the first K frames (default: all; --render: 64)")
+    p.add_argument("--skip", type=int, default=0, metavar="K", help="skip this many frames first")
+    p.add_argument("--seed", type=int, default=0,
+                   help="random seed of the rendered drives (--render) and of the fit")
+    p.add_argument("--lane-width-m", type=float, default=3.6, metavar="M",
                    help="lane width assumed where labels carry none (real data)")
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
@@ -38,13 +47,42 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _init_checkpoint(spec: str):
+    from lanetorch.checkpoint import load, load_preset
+
     path = Path(spec)
     return load(path) if path.suffix == ".json" or path.exists() else load_preset(spec)
+
+
+def _default_init(args: argparse.Namespace) -> tuple[str, str]:
+    """The start for a fit without --init, from the scenario or the frames' size."""
+    import json
+
+    from lanetorch.io.frames import read_image
+    from lanetorch.io.labels import read_labels
+    from training.handset import start_for
+
+    if args.render:
+        return start_for(scenario=args.render)
+    data = Path(args.data)
+    if args.format == "synthetic":
+        meta = data / "dataset.json"
+        try:
+            scenario = json.loads(meta.read_text()).get("scenario")
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{meta}: cannot read the scenario of the synthetic frames "
+                             f"({exc}); name a start with --init") from exc
+        if scenario in ("highway", "gem"):
+            return start_for(scenario=scenario)
+        raise InputError(f"{meta}: unknown scenario {scenario!r}; name a start with --init")
+    first = read_labels(data, args.format)[args.skip]
+    h, w = read_image(first.image_path).shape[:2]
+    return start_for((w, h))
 
 
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from lanetorch.checkpoint import CheckpointError
     from lanetorch.io.frames import read_image
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
@@ -56,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
     # made loading and fitting several times slower on a busy 2-core machine
     torch.set_num_threads(1)
     try:
+        if args.init is None:
+            args.init, why = _default_init(args)
+            print(f"no --init given: starting from {args.init} ({why})")
         init = _init_checkpoint(args.init)
         if args.render:
             data = f"synthetic {args.render} seed {args.seed} ({args.conditions or 'clear'})"

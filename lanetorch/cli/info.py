@@ -6,7 +6,6 @@ import json
 import sys
 
 from lanetorch.errors import InputError
-from lanetorch.io.rosbag import bag_info
 
 HELP = "show the topics, message types, counts, duration and image sizes of ROS bags"
 
@@ -39,6 +38,8 @@ def format_info(info: dict) -> str:
 
 
 def run(args) -> int:
+    from lanetorch.io.rosbag import bag_info  # loads rosbags: not for --help
+
     failed = 0
     for i, bag in enumerate(args.bags):
         try:

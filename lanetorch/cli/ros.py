@@ -10,9 +10,13 @@ HELP = ("run the ROS node lane_detection: camera/image_raw in; lane_detection/an
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from lanetorch.presets import preset_names
+
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--preset", metavar="NAME",
-                       help="shipped checkpoint: highway or gem (default: the ~preset parameter)")
+                       help=f"shipped checkpoint: {', '.join(preset_names())}; highway is "
+                       "the course's 1242x375 camera, gem the GEM simulator's 640x480 "
+                       "(default: the ~preset parameter)")
     which.add_argument("--checkpoint", metavar="FILE",
                        help="checkpoint JSON file (default: the ~checkpoint parameter)")
     parser.add_argument("--input-topic", metavar="TOPIC", default=None,

@@ -15,19 +15,21 @@ HELP = "render labelled synthetic road frames (highway or gem) with conditions"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", choices=("highway", "gem"), default="highway")
-    p.add_argument("--frames", type=int, default=100, help="number of frames (default 100)")
+    p.add_argument("--scenario", choices=("highway", "gem"), default="highway",
+                   help="highway: a KITTI-style car camera, 1242x375; gem: the GEM Gazebo "
+                   "simulator's camera, 640x480")
+    p.add_argument("--frames", type=int, default=100, metavar="N", help="number of frames")
     p.add_argument("--seed", type=int, default=0, help="random seed: same seed, same bytes")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--conditions", default="",
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--conditions", default="", metavar="LIST",
                    help="comma list of name[:strength], e.g. snow,shadow:0.7; names: "
                         "shadow, bright, dim, worn, vehicles, snow, rain, gaussian_noise, "
-                        "salt_pepper, motion_blur")
+                        "salt_pepper, motion_blur (default: none, a clear day)")
     p.add_argument("--video", action="store_true", help="also write video.mp4 (mp4v)")
     p.add_argument("--bag", action="store_true",
                    help="also write camera.bag (ROS1, sensor_msgs/Image bgr8 on "
                         "camera/image_raw)")
-    p.add_argument("--workers", type=int, default=1,
+    p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="processes rendering in parallel (same bytes; 2 on a 2-core machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
