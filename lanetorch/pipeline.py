@@ -21,9 +21,8 @@ from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
 from lanetorch.lanes.tracker import LaneTracker, TrackResult
 from lanetorch.output.annotate import annotate_frame, birdseye_picture
+from lanetorch.output.failures import UNABLE
 from lanetorch.output.records import frame_record
-
-UNABLE = "unable to detect lanes"
 
 
 class FrameResult:
@@ -146,7 +145,10 @@ class LaneDetector:
             masks agree on >= 99.9 % of pixels (tests/test_opencv_backend.py).
         resize: resize frames of another size to ``ckpt.image_size`` instead of failing.
         undistort: optional callable BGR -> BGR applied first (camera calibration).
-        quiet: do not print ``unable to detect lanes``.
+        quiet: do not print ``unable to detect lanes: SOURCE: REASON`` (on stderr, at the
+            first frame of each stretch without lanes; ``lanetorch detect`` prints one
+            line per stretch itself, with the frames, through
+            :class:`lanetorch.output.failures.FailureLog`).
     """
 
     def __init__(self, ckpt: Checkpoint, backend: str = "opencv", resize: bool = False,
@@ -185,10 +187,12 @@ class LaneDetector:
             return []
         bevs = self.backend.binary_bev(frames)
         results = []
-        for original, frame, bev in zip(frames_bgr, frames, bevs, strict=True):
+        for original, frame, bev, source in zip(frames_bgr, frames, bevs, sources,
+                                                strict=True):
             track = self.tracker.update(bev)
             if not track.detected and not self._failing and not self.quiet:
-                print(UNABLE, file=sys.stderr)
+                print(f"{UNABLE}: {source}: {track.reason or 'no reason given'}",
+                      file=sys.stderr)
             self._failing = not track.detected
             h0, w0 = original.shape[:2]
             results.append(FrameResult(frame, (w0, h0), track, bev, self.ckpt))

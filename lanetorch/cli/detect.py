@@ -74,10 +74,11 @@ def _batches(frames, size):
 
 
 def run_frames(det, frames, n_frames, lanes_file, desc, start_index=0,
-               on_result=None, batch_size=8) -> tuple[int, int]:
+               on_result=None, batch_size=8, failures=None) -> tuple[int, int]:
     """Run ``det`` over ``frames`` (iterable of :class:`Frame`), writing one JSON line per
     frame to ``lanes_file`` and calling ``on_result(frame, result)``; returns
-    (frames, detected)."""
+    (frames, detected). With ``failures`` (a :class:`lanetorch.output.failures.FailureLog`)
+    each stretch of frames without lanes gets one line, above the progress bar."""
     from lanetorch.output.records import full_record
 
     n = detected = 0
@@ -88,11 +89,27 @@ def run_frames(det, frames, n_frames, lanes_file, desc, start_index=0,
                 rec = full_record(start_index + n, f.source, f.stamp_ns, r.record)
                 lanes_file.write(json.dumps(rec) + "\n")
                 detected += int(r.record["detected"])
+                if failures is not None:
+                    line = failures.add(start_index + n, _frame_label(f), r.record["detected"],
+                                        r.record["reason"])
+                    if line:
+                        bar.write(line)
                 n += 1
                 if on_result is not None:
                     on_result(f, r)
             bar.update(len(batch))
+        if failures is not None:
+            line = failures.close()  # a stretch does not run on into the next input
+            if line:
+                bar.write(line)
     return n, detected
+
+
+def _frame_label(f) -> str:
+    """How a failure line names a frame: the image file, or the video and frame number."""
+    source = Path(f.source)
+    return source.name if source.stem == f.name else f"{source.name} frame {int(f.name)}" \
+        if f.name.isdigit() else f"{source.name} {f.name}"
 
 
 def _write_png(path: Path, bgr) -> None:
@@ -144,7 +161,12 @@ def detect_frames(args: argparse.Namespace, ckpt) -> int:
     if args.calibration:
         from lanetorch.conditioning.calibration import Undistorter
         undistort = Undistorter.from_file(args.calibration).apply
-    det = LaneDetector(ckpt, backend=args.backend, resize=args.resize, undistort=undistort)
+    from lanetorch.output.failures import FailureLog
+
+    # quiet: the failure lines come from `failures`, one per stretch, with frame and reason
+    det = LaneDetector(ckpt, backend=args.backend, resize=args.resize, undistort=undistort,
+                       quiet=True)
+    failures = FailureLog()
     inputs = list_inputs(args.inputs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -173,7 +195,8 @@ def detect_frames(args: argparse.Namespace, ckpt) -> int:
 
                 n, d = run_frames(det, frames(), len(images), lanes, "detect images",
                                   on_result=save,
-                                  batch_size=args.batch_size if args.sequence else 1)
+                                  batch_size=args.batch_size if args.sequence else 1,
+                                  failures=failures)
             total, detected = total + n, detected + d
         for video in videos:
             det.reset()
@@ -186,10 +209,13 @@ def detect_frames(args: argparse.Namespace, ckpt) -> int:
                     bev.write(r.birdseye_bgr)
                 n, d = run_frames(det, iter_video(video), n_frames, lanes, f"detect {video.name}",
                                   start_index=total, on_result=write,
-                                  batch_size=args.batch_size)
+                                  batch_size=args.batch_size, failures=failures)
             total, detected = total + n, detected + d
     print(f"{total} frames, lanes detected in {detected} ({100.0 * detected / max(total, 1):.1f} %)"
           f"; wrote {out}")
+    summary = failures.summary(total)
+    if summary:
+        print(summary)
     return 0
 
 

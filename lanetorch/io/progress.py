@@ -25,6 +25,7 @@ class Progress:
         self.count = 0
         self.start = time.perf_counter()
         self._last_draw = 0.0
+        self._drawn = 0  # length of the bar line on the terminal, 0 if none
 
     @property
     def rate(self) -> float:
@@ -47,6 +48,27 @@ class Progress:
             text = f"\r{self.desc} {self.count} {self.unit} {self.rate:.1f} {self.unit}/s"
         self.stream.write(text)
         self.stream.flush()
+        self._drawn = len(text) - 1
+
+    def write(self, line: str) -> None:
+        """Print ``line`` on a line of its own (to the bar's stream): the bar is cleared
+        first and drawn again below it, so messages never run into the bar.
+
+        Example:
+            >>> import io
+            >>> out = io.StringIO()
+            >>> with Progress(2, "detect", enabled=False, stream=out) as bar:
+            ...     bar.write("frame 0 had no lanes")
+            >>> print(out.getvalue(), end="")
+            frame 0 had no lanes
+        """
+        if self.enabled and self._drawn:
+            self.stream.write("\r" + " " * self._drawn + "\r")
+        self.stream.write(line + "\n")
+        if self.enabled and self._drawn:
+            self._draw()
+        else:
+            self.stream.flush()
 
     def __enter__(self) -> Progress:
         return self
