@@ -126,7 +126,6 @@ def main(argv=None) -> int:
     import torch
     torch.set_num_threads(2)
 
-    from lanetorch.checkpoint import load_preset
     from lanetorch.io.labels import read_labels
 
     tmp = tempfile.TemporaryDirectory(prefix="bench_eval_")
@@ -142,10 +141,10 @@ def main(argv=None) -> int:
         all_images = root if fmt == "culane" else root / "image"
         runs = []
         for preset in ("highway", "gem"):
-            w, h = load_preset(preset).image_size
+            # detect --resize writes points in the input's pixels: no --pred-size
             runs.append((f"preset {preset} (--resize)", all_images, ["--preset", preset,
                                                                      "--resize"],
-                         f"{w}x{h}", f"all {len(frames)}"))
+                         None, f"all {len(frames)}"))
         if set_name == "culane":
             fit, held = frames[:30], frames[30:]
             ck = label_geometry_checkpoint(fit, size, "culane-label-geometry", out)

@@ -121,7 +121,7 @@ def test_labels_as_predictions_score_perfect_on_ego_lanes(fmt, parts):
 
 def test_pred_size_rescales_points_from_a_resized_run(tmp_path):
     ys = _write_synthetic(tmp_path / "data")
-    # detect --resize at 200x150 writes points at half the labelled 400x300 size
+    # detect ran on copies resized to 200x150: points at half the labelled 400x300 size
     half = [_record(i, f"f{i}.png", 60, 140, ys / 2) for i in range(3)]
     pred = tmp_path / "lanes.jsonl"
     pred.write_text("".join(json.dumps(r) + "\n" for r in half))

@@ -101,9 +101,12 @@ def read_predictions(path: str | Path) -> list[dict]:
 
 def scale_records(records: list[dict], pred_size: tuple[int, int],
                   frames: list[LabelledFrame]) -> list[dict]:
-    """Copies of ``records`` with points taken from a ``pred_size`` (W, H) pixel grid (where
-    ``detect --resize`` puts them: the checkpoint's image size) to each paired labelled
-    frame's size. Records are paired first (see :func:`pair_records`)."""
+    """Copies of ``records`` with points taken from a ``pred_size`` (W, H) pixel grid to each
+    paired labelled frame's size (``eval --pred-size``). For predictions made on resized
+    copies of the labelled images: ``pred_size`` is the copies' size. Not for
+    ``detect --resize``, which writes points in the pixels of the images it read (the
+    labelled ones), so they need no scaling. Records are paired first
+    (see :func:`pair_records`)."""
     paired = pair_records(records, frames)
     out = []
     for rec, fr in zip(paired, frames, strict=True):
