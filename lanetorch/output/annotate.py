@@ -3,6 +3,8 @@ with the search windows and fitted curves. Inputs and outputs are BGR uint8 (the
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -108,10 +110,36 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
     return out
 
 
+LEGEND = (("search window", WINDOW_BGR), ("left lane pixels", LEFT_BGR),
+          ("right lane pixels", RIGHT_BGR), ("fitted lane", CURVE_BGR),
+          ("other binary pixels", (255, 255, 255)))
+
+
+@functools.lru_cache(maxsize=8)
+def legend_patch(bev_width: int) -> np.ndarray:
+    """The bird's-eye picture's legend, (h, w, 3) BGR on a dark box, sized for a view
+    ``bev_width`` pixels wide (drawn once per size, pasted on every frame)."""
+    scale = 0.33 if bev_width < 320 else 0.4
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    sizes = [cv2.getTextSize(t, font, scale, 1)[0] for t, _ in LEGEND]
+    step, swatch, pad = max(s[1] for s in sizes) + 5, 12, 4
+    w = min(bev_width, pad * 3 + swatch + max(s[0] for s in sizes))
+    patch = np.full((pad * 2 + step * len(LEGEND) - 5, w, 3), 40, np.uint8)
+    for i, ((text, colour), (_, th)) in enumerate(zip(LEGEND, sizes, strict=True)):
+        y = pad + step * i
+        cv2.rectangle(patch, (pad, y), (pad + swatch, y + th), colour,
+                      1 if text == "search window" else -1)
+        cv2.putText(patch, text, (pad * 2 + swatch, y + th), font, scale, (230, 230, 230), 1,
+                    cv2.LINE_AA)
+    patch.setflags(write=False)
+    return patch
+
+
 def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
                      out: np.ndarray | None = None) -> np.ndarray:
     """(Hb, Wb, 3) BGR: lane pixels, the search windows and the fitted curves (drawn into
-    ``out`` if given)."""
+    ``out`` if given), with a legend at the bottom centre (between the lanes, where the
+    road ahead of the car is usually empty)."""
     hb, wb = binary_bev.shape
     out = cv2.cvtColor(binary_bev.astype(np.uint8) * np.uint8(255), cv2.COLOR_GRAY2BGR,
                        dst=out)
@@ -126,6 +154,11 @@ def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
         if coeffs is not None:
             cv2.polylines(out, [_curve(coeffs, hb).round().astype(np.int32)], False,
                           CURVE_BGR, 2)
+    legend = legend_patch(wb)
+    lh, lw = legend.shape[:2]
+    if lh < hb // 2:
+        x0 = (wb - lw) // 2
+        out[hb - lh - 2:hb - 2, x0:x0 + lw] = legend
     if not result.detected:
         _text(out, ["unable to detect lanes"], FAIL_BGR)
     return out

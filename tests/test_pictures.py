@@ -1,0 +1,51 @@
+"""Pictures that explain themselves: the loss curves give every curve its own colour and a
+step axis, the bird's-eye picture carries a legend."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from lanetorch.checkpoint import LineFitParams, load_preset
+from lanetorch.lanes.tracker import LaneTracker
+from lanetorch.output.annotate import LEGEND, birdseye_picture, legend_patch
+from training.report import COLOURS_BGR, _nice_step, plot_loss_curves
+
+
+def test_every_loss_curve_has_its_own_colour(tmp_path):
+    steps = np.arange(300)
+    history = {"total": list(1.0 + 0.5 * np.cos(steps / 20)), "temperature": [8.0] * 300,
+               "coarse": [0.8, 0.7, 0.6, 0.55], "mask": list(0.5 + 0.0 * steps),
+               "bev": list(0.3 + 0.0 * steps[:150]), "geometry": list(0.2 - steps / 3000),
+               "polish": [0.1, 0.09, 0.08]}
+    path = tmp_path / "loss.png"
+    plot_loss_curves(history, path, title="fit test")
+    img = cv2.imread(str(path))
+    drawn = [k for k in history if k != "temperature"]
+    colours = COLOURS_BGR[:len(drawn)]
+    assert len(set(colours)) == len(drawn)           # "total" and "polish" no longer share
+    for colour in colours:
+        count = int(np.all(img == colour, axis=2).sum())
+        assert count > 40, colour                       # each curve (and legend swatch) drawn
+
+
+def test_step_axis_ticks_are_round_numbers():
+    assert [_nice_step(n) for n in (300, 30, 8, 1000, 64)] == [50, 5, 2, 200, 20]
+
+
+@pytest.mark.parametrize("preset", ["highway", "gem", "culane"])
+def test_birdseye_picture_has_a_legend(preset):
+    ckpt = load_preset(preset)
+    wb, hb = ckpt.bev_size
+    binary = np.zeros((hb, wb), np.uint8)
+    tracker = LaneTracker(LineFitParams(), ckpt.bev_size, ckpt.metres_per_pixel)
+    picture = birdseye_picture(binary, tracker.update(binary))
+    patch = legend_patch(wb)
+    ph, pw = patch.shape[:2]
+    assert pw <= wb and ph < hb // 2
+    x0 = (wb - pw) // 2
+    assert np.array_equal(picture[hb - ph - 2:hb - 2, x0:x0 + pw], patch)
+    # every entry's colour is in the legend
+    for _, colour in LEGEND:
+        assert np.all(patch == colour, axis=2).any(), colour
