@@ -63,3 +63,16 @@ def test_reasons_are_grouped_by_kind_without_their_numbers():
     assert log.summary(10) == ("lanes not detected in 3 of 10 frames (1 stretch): lanes not "
                                "parallel 2, lane width outside the checkpoint's range 1")
     assert FailureLog().summary(5) is None
+
+
+def test_video_frames_are_named_by_video_and_number(tmp_path, capsys):
+    from lanetorch.io.video import VideoWriter
+
+    video = tmp_path / "drive.mp4"
+    with VideoWriter(video, fps=10) as vw:
+        for _ in range(4):
+            vw.write(np.zeros((480, 640, 3), np.uint8))
+    assert main(["detect", str(video), "--preset", "gem", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert ("unable to detect lanes in frames 0-3 (drive.mp4 frame 0 .. drive.mp4 frame 3, "
+            "4 frames): missing lane (4)") in err

@@ -108,8 +108,11 @@ def run_frames(det, frames, n_frames, lanes_file, desc, start_index=0,
 def _frame_label(f) -> str:
     """How a failure line names a frame: the image file, or the video and frame number."""
     source = Path(f.source)
-    return source.name if source.stem == f.name else f"{source.name} frame {int(f.name)}" \
-        if f.name.isdigit() else f"{source.name} {f.name}"
+    if source.stem == f.name:
+        return source.name                              # an image: 00030.jpg
+    if f.name.isdigit():
+        return f"{source.name} frame {int(f.name)}"     # a video: drive.mp4 frame 37
+    return f"{source.name} {f.name}"
 
 
 def _write_png(path: Path, bgr) -> None:
