@@ -17,7 +17,8 @@ from lanetorch.checkpoint import Band, load_preset
 from lanetorch.io.frames import bgr_to_tensor
 from lanetorch.pipeline import TorchBackend
 from lanetorch.threshold.edge import edge_strength_np
-from lanetorch.threshold.gradient import gradient_response, step_gain
+from lanetorch.threshold.gradient import gradient_response
+from lanetorch.threshold.gradient_scale import step_gain
 from lanetorch.threshold.lane_binary import LaneBinary
 from lanetorch.threshold.marking import (
     MarkingThreshold,

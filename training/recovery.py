@@ -119,12 +119,20 @@ def determined_edges(frames, truth: Checkpoint, min_pixels: int = 500,
 
 def run_case(scenario_name: str, seed: int, truth_bands: dict[str, tuple], pitch_rad: float,
              height_m: float, threshold_scale: float, conditions=None, params=None,
-             n_fit: int = 24, n_eval: int = 12, steps: int = 300, **config) -> dict:
-    """One recovery case; returns the errors and the detection scores before and after."""
+             n_fit: int = 24, n_eval: int = 12, steps: int = 300, thresholds=None,
+             **config) -> dict:
+    """One recovery case; returns the errors and the detection scores before and after.
+
+    ``thresholds``: the truth's other threshold settings (the bands not in
+    ``truth_bands``, the gradient's mode and scale); default the scenario's hand-set
+    start's."""
     from lanetorch.checkpoint import load_preset
 
     scenario = steady_scenario(scenario_name)
-    truth = truth_checkpoint(scenario, load_preset(f"{scenario_name}-handset"), truth_bands)
+    base = load_preset(f"{scenario_name}-handset")
+    if thresholds is not None:
+        base = dataclasses.replace(base, thresholds=copy.deepcopy(thresholds))
+    truth = truth_checkpoint(scenario, base, truth_bands)
     start = perturbed(truth, pitch_rad, height_m, threshold_scale)
     frames = render_frames(scenario, n_fit, seed, start, conditions, params)
     teach(frames, truth)

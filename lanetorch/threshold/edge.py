@@ -29,7 +29,6 @@ import numpy as np
 import torch
 
 from lanetorch.threshold.band import band
-from lanetorch.threshold.color import grey_255
 from lanetorch.threshold.marking import checkpoint_windows, row_filter, row_filter_np
 
 
@@ -59,6 +58,8 @@ def edge_strength(grey: torch.Tensor, groups, dark_offset: float,
 def edge_response(rgb: torch.Tensor, groups, dark_offset: float,
                   mode: str = "hard") -> torch.Tensor:
     """:func:`edge_strength` of the grey level of RGB (B, 3, H, W) in [0, 1]."""
+    from lanetorch.threshold.color import grey_255  # Kornia: not for the OpenCV path
+
     return edge_strength(grey_255(rgb, mode), groups, dark_offset, mode)
 
 
