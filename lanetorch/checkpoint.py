@@ -127,6 +127,10 @@ class LineFitParams:
     # max_pitch_error_rad a width changing linearly with distance), and of two windows of a
     # row that move apart the one that moved more is on something else; False: each alone
     joint_fit: bool = False
+    # when no pair passes the checks but one lane is found strongly (many pixels over most
+    # of the view), the other is put this far from it (a kerb or parked cars bound many
+    # urban lanes without paint); the record says which side was inferred. 0: off
+    infer_width_m: float = 0.0
 
 
 @dataclass

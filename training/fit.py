@@ -21,7 +21,7 @@ from lanetorch.geometry.camera import bev_range_m
 from lanetorch.io.progress import Progress
 from training.dataset import FitFrame
 from training.features import feature_names, soft_binary
-from training.losses import bev_mask_loss, bev_target, geometry_loss, mask_loss
+from training.losses import bev_mask_loss, bev_target, geometry_loss, mask_loss, project
 from training.pose import CameraPose
 
 POLISH_TRUST_RAD, POLISH_TRUST_M = 0.1, 0.5
@@ -496,9 +496,38 @@ class Fitter:
             z_near, z_far = bev_range_m(camera, init.image_size, self.cfg.hood_rows_px)
             my = init.metres_per_pixel[1]
             bev_size = (init.bev_size[0], max(8, int(round((z_far - z_near) / my))))
+        if init.line_fit.infer_width_m > 0:
+            width = self.label_lane_width_m()
+            if width is not None:
+                fields["line_fit"] = dataclasses.replace(init.line_fit,
+                                                         infer_width_m=round(width, 3))
         return from_camera(name or init.name, init.image_size, bev_size,
                            init.metres_per_pixel, z_near, camera, thresholds=th,
                            notes=f"fitted from '{init.name}'", **fields)
+
+    @torch.no_grad()
+    def label_lane_width_m(self, near_m: tuple[float, float] = (6.0, 15.0)) -> float | None:
+        """Median width (m) of the labelled ego lanes, from their polylines projected onto
+        the road with the fitted pose, over the near stretch ``near_m`` where the pose
+        matters least: the width the head puts a lane it cannot see at
+        (``LineFitParams.infer_width_m``). None without ego labels."""
+        G = self.pose.image_to_ground()
+        widths = []
+        for f in self.frames:
+            if f.ego is None:
+                continue
+            xz = [project(G, pts, near_m) for pts in f.ego]
+            if min(len(p) for p in xz) < 2:
+                continue
+            (left, right) = (p.numpy() for p in xz)
+            zs = np.linspace(max(left[:, 1].min(), right[:, 1].min()),
+                             min(left[:, 1].max(), right[:, 1].max()), 5)
+            if zs[-1] <= zs[0]:
+                continue
+            xl = np.interp(zs, *left[np.argsort(left[:, 1])][:, ::-1].T)
+            xr = np.interp(zs, *right[np.argsort(right[:, 1])][:, ::-1].T)
+            widths.append(float(np.median(xr - xl)))
+        return float(np.median(widths)) if widths else None
 
 
 def fit(init: Checkpoint, frames: list[FitFrame], config: FitConfig | None = None,

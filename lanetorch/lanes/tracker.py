@@ -21,6 +21,7 @@ import numpy as np
 from lanetorch.checkpoint import LineFitParams
 from lanetorch.lanes import measure
 from lanetorch.lanes.line_fit import (
+    LaneLine,
     LineFit,
     base_candidates,
     lane_pixels,
@@ -40,6 +41,7 @@ class TrackResult:
     reason: str = ""
     curvature_m: float | None = None
     offset_m: float | None = None
+    inferred: str | None = None   # "left" / "right": that lane was put at the lane width
 
     @property
     def detected(self) -> bool:
@@ -129,7 +131,37 @@ class LaneTracker:
                 return fit, ""
             if first is None:
                 first = (fit, reason)
+        if p.infer_width_m > 0:
+            inferred = self._infer_other_side(first[0])
+            if inferred is not None:
+                return inferred, ""
         return first
+
+    def _infer_other_side(self, fit: LineFit) -> LineFit | None:
+        """``fit`` with its missing or implausible lane replaced by one ``infer_width_m``
+        from the lane that was found strongly (at least twice ``min_lane_pixels``, over
+        more than half the view's rows, on its own side of the camera); None if neither
+        was."""
+        p = self.params
+        w, h = self.bev_size
+        best = None
+        for side, line in (("left", fit.left), ("right", fit.right)):
+            if line is None or line.n_pixels < 2 * p.min_lane_pixels or \
+                    np.ptp(line.ys) < 0.5 * h:
+                continue
+            x_bottom = np.polyval(line.coeffs, h)
+            if (side == "left") != (x_bottom < w / 2):
+                continue
+            if best is None or line.n_pixels > best[1].n_pixels:
+                best = (side, line)
+        if best is None:
+            return None
+        side, line = best
+        shift = p.infer_width_m / self.mpp[0] * (1 if side == "left" else -1)
+        other = LaneLine(line.coeffs + np.array([0.0, 0.0, shift]), line.xs[:0], line.ys[:0])
+        left, right = (line, other) if side == "left" else (other, line)
+        out = LineFit(left, right, fit.windows, f"inferred-{'right' if side == 'left' else 'left'}")
+        return out if not self._check(out) else None
 
     def reset(self) -> None:
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.params.n_average)
@@ -157,7 +189,9 @@ class LaneTracker:
             self.frames_since_good = 0
             left = np.mean([h[0] for h in self.history], axis=0)
             right = np.mean([h[1] for h in self.history], axis=0)
-            return self._measure(TrackResult("fitted", left, right, fit))
+            inferred = fit.method.removeprefix("inferred-") \
+                if fit.method.startswith("inferred-") else None
+            return self._measure(TrackResult("fitted", left, right, fit, inferred=inferred))
         self.frames_since_good += 1
         if self.history and self.frames_since_good <= self.params.keep_last_frames:
             left = np.mean([h[0] for h in self.history], axis=0)

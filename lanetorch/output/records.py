@@ -59,7 +59,7 @@ def frame_record(result: TrackResult, ckpt: Checkpoint) -> dict:
     return {"detected": result.detected, "status": result.status,
             "left": lane(result.left), "right": lane(result.right),
             "curvature_m": _finite(result.curvature_m), "offset_m": _finite(result.offset_m),
-            "reason": result.reason}
+            "reason": result.reason, "inferred": result.inferred}
 
 
 def full_record(frame: int, source: str, stamp_ns: int | None, record: dict) -> dict:
