@@ -9,7 +9,8 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["detect", "demo", "synth", "fit", "eval", "info", "ros", "filters", "calibrate"]
+COMMANDS = ["detect", "demo", "synth", "fit", "eval", "info", "ros", "play", "filters",
+            "calibrate"]
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
