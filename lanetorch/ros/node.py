@@ -49,10 +49,11 @@ LANES_TOPIC = "lane_detection/lanes"
 # 64 MiB holds about eight 1920x1080 bgr8 frames.
 SUBSCRIBER_BUFF_SIZE = 64 * 1024 * 1024
 DEFAULT_LOG_EVERY_S = 5.0
-# ROS 2 reader history (best effort, keep last): the executor thread empties it into the
-# FrameInbox within microseconds; 2 rather than 1 so that a frame arriving while the
-# executor waits for the GIL is not overwritten unseen (and uncounted) inside DDS.
-ROS2_INPUT_DEPTH = 2
+# ROS 2 reader history (best effort, keep last 5, as ROS 2's sensor-data QoS): the executor
+# thread empties it into the FrameInbox (the queue of one) as frames come, so it adds no lag;
+# it only holds frames that arrive while the executor waits for the GIL, which would
+# otherwise be overwritten inside DDS unseen and uncounted.
+ROS2_INPUT_DEPTH = 5
 ROS2_OUTPUT_DEPTH = 5
 
 
