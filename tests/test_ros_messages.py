@@ -221,3 +221,162 @@ def test_lanetorch_works_without_rospy_and_ros_says_what_to_install(capsys):
     except ImportError:
         assert main(["ros", "--preset", "gem"]) == 2
         assert "make ros" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------ ROS 2 messages and the player
+
+def ros2_header(stamp_ns_: int, frame_id: str = "camera") -> Msg:
+    """A ROS 2 header: ``sec`` / ``nanosec``, no ``seq``."""
+    return Msg(stamp=Msg(sec=stamp_ns_ // 10**9, nanosec=stamp_ns_ % 10**9), frame_id=frame_id)
+
+
+def test_ros2_shaped_messages_decode_and_keep_their_stamp(node_parts):
+    import array
+
+    logs, pubs = node_parts
+    node = LaneNode(FakeDetector(), pubs, Msg, Msg, logs["info"].append, logs["warn"].append,
+                    source="/camera/image_raw", clock=Clock(), ros_version=2)
+    bgr = np.random.default_rng(1).integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    raw = image_msg(bgr, 0, 0)
+    # rclpy hands uint8[] over as array.array('B')
+    msg = Msg(header=ros2_header(1_700_000_000_000_000_123), height=6, width=8,
+              encoding="bgr8", is_bigendian=0, step=24, data=array.array("B", raw.data))
+    ok, jpeg = cv2.imencode(".png", bgr)
+    comp = Msg(header=ros2_header(1_700_000_000_000_000_456), format="png",
+               data=array.array("B", jpeg.tobytes()))
+    bad = Msg(header=ros2_header(7), format="jpeg", data=array.array("B", b"not a jpeg"))
+    for m in (msg, comp, bad):
+        node.callback(m)
+    assert [stamp_ns(m.header) for m in pubs["annotate"].sent] == [
+        1_700_000_000_000_000_123, 1_700_000_000_000_000_456]
+    assert np.array_equal(decode_bgr(pubs["annotate"].sent[1], "t"), bgr)  # png is lossless
+    assert node.stats.skipped == {"undecodable compressed image (format 'jpeg')": 1}
+    assert "stamped 7 ns" in logs["warn"][0]
+    # no header.seq in ROS 2: drops are what the queue of one reports, not seq gaps
+    node.count_dropped(3)
+    node.count_lost(2)
+    assert "3 dropped by the queue of one, 2 lost in transport" in node.summary()
+    assert sum("lost in transport" in w for w in logs["warn"]) == 1  # the hint, once
+
+
+def test_frame_inbox_keeps_the_newest_counts_replacements_and_uses_one_transport():
+    import threading
+
+    from lanetorch.ros.node import FrameInbox
+
+    said = []
+    box = FrameInbox(said.append)
+    assert box.put("raw 1", "raw") is False
+    assert box.put("raw 2", "raw") is True  # raw 1 was never taken: dropped
+    assert box.put("jpeg 2", "compressed") is False  # the same frame, other transport
+    assert box.take(0.0) == "raw 2" and box.take(0.0) is None
+    assert box.ignored == 1 and said == [
+        "receiving raw images",
+        "compressed images arrive too; ignoring them (using raw, which came first)"]
+    # a waiting worker is woken by a frame, and by close()
+    got = []
+    worker = threading.Thread(target=lambda: got.append(box.take(10.0)))
+    worker.start()
+    box.put("raw 3", "raw")
+    worker.join(5.0)
+    assert got == ["raw 3"]
+    worker = threading.Thread(target=lambda: got.append(box.take(10.0)))
+    worker.start()
+    box.close()
+    worker.join(5.0)
+    assert not worker.is_alive() and got[-1] is None and box.closed
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+    def sleep(self, s):
+        self.t += s
+
+
+class Sink:
+    def __init__(self, clock, cost_s=0.0):
+        self.clock, self.cost_s, self.sent = clock, cost_s, []
+
+    def publish(self, msg):
+        self.sent.append((round(self.clock() - 100.0, 6), msg.topic, msg.msgtype))
+        self.clock.t += self.cost_s
+
+
+def test_player_keeps_the_recorded_times_across_bags_and_loops(tmp_path):
+    from lanetorch.io.rosbag import ImageBagWriter
+    from lanetorch.ros.player import play
+
+    frame = np.zeros((4, 6, 3), np.uint8)
+    a, b = tmp_path / "a", tmp_path / "b.bag"
+    with ImageBagWriter(a, "ros2") as bag:  # uneven recorded gaps: 0, 0.1, 0.35 s
+        for t_ns in (0, 100_000_000, 350_000_000):
+            bag.write("camera/image_raw", frame, 1_600_000_000_000_000_000 + t_ns)
+    with ImageBagWriter(b) as bag:  # ROS 1, two topics
+        bag.write("camera/image_raw", frame, 1_800_000_000_000_000_000)
+        bag.write_compressed("camera/image_raw/compressed", frame, 1_800_000_000_050_000_000)
+    clock = FakeClock()
+    sink = Sink(clock, cost_s=0.01)
+    stats = play([a, b], sink, clock=clock, sleep=clock.sleep)
+    # bag b starts one period (the last gap, 0.25 s) after bag a's last message
+    assert [t for t, _, _ in sink.sent] == [0.0, 0.1, 0.35, 0.6, 0.65]
+    assert sink.sent[-1][2] == "sensor_msgs/msg/CompressedImage"
+    assert stats.sent == {"camera/image_raw": 4, "camera/image_raw/compressed": 1}
+    # --rate: one message every 1/HZ; publishing slower than that is measured as lateness
+    clock, n = FakeClock(), [0]
+    sink = Sink(clock, cost_s=0.3)
+    stats = play([a], sink, rate_hz=5.0, loop=True, clock=clock, sleep=clock.sleep,
+                 on_message=lambda _m: n.__setitem__(0, n[0] + 1),
+                 should_stop=lambda: n[0] >= 5)
+    assert stats.total == 5 and stats.loops == 1
+    assert [t for t, _, _ in sink.sent][:2] == [0.0, 0.3]
+    # 0.3 s of work per 0.2 s slot: 0.1 s later with each message, 0.4 s at the fifth
+    assert stats.max_late_s == pytest.approx(0.4)
+    with pytest.raises(InputError, match="no image topic 'nope'"):
+        play([a], sink, topics=["nope"])
+
+
+def test_player_rebuilds_ros1_messages_as_the_ros2_bytes_of_the_same_frame(tmp_path):
+    from lanetorch.io.rosbag import ImageBagWriter
+    from lanetorch.ros.player import iter_bag, ros2_cdr
+
+    frame = np.random.default_rng(2).integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    for path in (tmp_path / "one.bag", tmp_path / "two"):
+        with ImageBagWriter(path) as bag:
+            bag.write("camera/image_raw", frame, 1_700_000_000_250_000_000, "cam",
+                      encoding="rgb8", row_padding_bytes=3)
+            bag.write_compressed("camera/image_raw/compressed", frame,
+                                 1_700_000_000_300_000_000, "cam", "png")
+    ros1 = [ros2_cdr(m) for m in iter_bag(tmp_path / "one.bag", {"camera/image_raw",
+                                                                  "camera/image_raw/compressed"})]
+    ros2 = [ros2_cdr(m) for m in iter_bag(tmp_path / "two", {"camera/image_raw",
+                                                              "camera/image_raw/compressed"})]
+    assert ros1 == ros2 and len(ros1) == 2
+
+
+def test_ros_and_play_import_neither_rospy_nor_rclpy_until_they_start(capsys):
+    import subprocess
+    import sys
+
+    probe = subprocess.run(
+        [sys.executable, "-c", "import sys, lanetorch.cli, lanetorch.cli.ros, lanetorch.cli.play,"
+         " lanetorch.ros.node, lanetorch.ros.player; lanetorch.cli.build_parser();"
+         "print('rospy' in sys.modules, 'rclpy' in sys.modules)"],
+        capture_output=True, text=True, check=True)
+    assert probe.stdout.strip() == "False False"
+    from lanetorch.cli import main
+    assert main(["ros", "--ros2", "--preset", "gem", "a:=b"]) == 2
+    assert "follow --ros-args" in capsys.readouterr().err
+    assert main(["ros", "--ros1", "--preset", "gem", "--ros-args", "-r", "a:=b"]) == 2
+    assert "--ros-args is for ROS 2" in capsys.readouterr().err
+    assert main(["play", "no-such.bag"]) == 2
+    assert "no-such.bag: no such bag" in capsys.readouterr().err
+    try:
+        import rclpy  # noqa: F401
+    except ImportError:
+        assert main(["ros", "--ros2", "--preset", "gem"]) == 2
+        assert "make ros2" in capsys.readouterr().err
