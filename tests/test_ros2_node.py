@@ -185,13 +185,15 @@ def write_malformed_bag(path: Path, like: np.ndarray, pairs: int) -> int:
 
 
 def parse_summary(node_log: str) -> dict:
-    """The numbers of the node's last 'stopping; ...' line."""
+    """The numbers of the node's last 'stopping; ...' line (ROS 1 or ROS 2)."""
     lines = [ln for ln in node_log.splitlines() if "stopping; " in ln]
     assert lines, f"the node did not log its summary on shutdown:\n{node_log[-3000:]}"
     text = lines[-1]
-    numbers = {key: int(re.search(rf"(\d+) {pattern}", text).group(1)) for key, pattern in
-               (("processed", "frames processed"), ("dropped", "dropped by the queue"),
-                ("lost", "lost in transport"))}
+    numbers = {}
+    for key, pattern in (("processed", "frames processed"), ("dropped", "dropped by the queue"),
+                         ("lost", "lost in transport")):  # (ROS 1 loses nothing: TCP)
+        found = re.search(rf"(\d+) {pattern}", text)
+        numbers[key] = int(found.group(1)) if found else 0
     numbers["skipped"] = sum(int(n) for n in re.findall(r"(\d+) x ", text))
     numbers["text"] = text.split("stopping; ", 1)[1]
     return numbers

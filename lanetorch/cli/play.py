@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         nargs="?", const=60.0,
                         help="start only when every topic has a subscriber (give up after "
                              "S seconds, default 60)")
+    parser.add_argument("--restamp", action="store_true",
+                        help="set each header stamp to the time it is published (a subscriber "
+                             "then measures latency; the lane_detection outputs carry it)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     parser.add_argument("ros_args", nargs="*", metavar="NAME:=VALUE",
                         help="ROS 1 remappings, passed to rospy")
@@ -100,7 +103,8 @@ def _play(args, paths, topic_types, sink, Progress, player, settle_s: float) -> 
         try:
             stats = player.play(paths, sink, rate_hz=args.rate, loop=args.loop,
                                 topics=[t for t, _ in topic_types],
-                                on_message=lambda _m: bar.update())
+                                on_message=lambda _m: bar.update(),
+                                restamp=time.time_ns if args.restamp else None)
         except KeyboardInterrupt:
             interrupted, stats = True, None
     if not args.quiet and stats is not None:

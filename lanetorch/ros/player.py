@@ -40,6 +40,7 @@ class BagMessage:
     raw: bytes
     fmt: str
     _reader: object = field(repr=False, default=None)
+    restamp_ns: int | None = None  # set: publish with this header stamp instead
 
     def decoded(self):
         return self._reader.deserialize(self.raw, self.msgtype)
@@ -109,13 +110,16 @@ def iter_bag(path: Path, topics: set[str]) -> Iterator[BagMessage]:
 def play(bags: list[str | Path], sink, rate_hz: float | None = None, loop: bool = False,
          topics: list[str] | None = None, clock: Callable[[], float] = time.monotonic,
          sleep: Callable[[float], None] = time.sleep, on_message=None,
-         should_stop: Callable[[], bool] = lambda: False) -> PlayStats:
+         should_stop: Callable[[], bool] = lambda: False,
+         restamp: Callable[[], int] | None = None) -> PlayStats:
     """Publish the images of ``bags`` (in turn) through ``sink`` at their recorded times.
 
     ``sink.publish(msg: BagMessage)`` sends one message. ``rate_hz``: one message every
     ``1 / rate_hz`` seconds instead of the recorded times. ``loop``: start again after the
     last bag until ``should_stop()`` (or Ctrl-C). Each bag starts one message period after
     the previous one ended. ``on_message(msg)`` is told after each message (progress).
+    ``restamp``: each message's header stamp becomes ``restamp()`` (ns, e.g.
+    ``time.time_ns``) when it is published, so a subscriber measures its latency.
     Times are kept against a schedule, not slept one gap after another, so the rate holds
     when publishing takes time; how late it got is ``max_late_s``.
     """
@@ -146,6 +150,8 @@ def play(bags: list[str | Path], sink, rate_hz: float | None = None, loop: bool 
                     sleep(wait_s)
                 else:
                     stats.max_late_s = max(stats.max_late_s, -wait_s)
+                if restamp is not None:
+                    msg.restamp_ns = restamp()
                 sink.publish(msg)
                 stats.sent[msg.topic] = stats.sent.get(msg.topic, 0) + 1
                 if on_message is not None:
@@ -161,18 +167,21 @@ def play(bags: list[str | Path], sink, rate_hz: float | None = None, loop: bool 
 
 # ------------------------------------------------------------------------------ the sinks
 
-def _stamp(msg) -> tuple[int, int]:
-    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
+def _stamp(msg: BagMessage, src) -> tuple[int, int]:
+    if msg.restamp_ns is not None:
+        return divmod(int(msg.restamp_ns), 1_000_000_000)
+    return int(src.header.stamp.sec), int(src.header.stamp.nanosec)
 
 
 def ros2_cdr(msg: BagMessage) -> bytes:
-    """The message as ROS 2 CDR bytes: a ROS 2 bag's as stored, a ROS 1 bag's rebuilt."""
-    if msg.fmt == "ros2":
+    """The message as ROS 2 CDR bytes: a ROS 2 bag's as stored, a ROS 1 bag's (or a
+    restamped one) rebuilt."""
+    if msg.fmt == "ros2" and msg.restamp_ns is None:
         return msg.raw
     src = msg.decoded()
     store = _bag_typestore("ros2")
     types = store.types
-    sec, nanosec = _stamp(src)
+    sec, nanosec = _stamp(msg, src)
     header = types["std_msgs/msg/Header"](
         stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
         frame_id=str(src.header.frame_id))
@@ -225,7 +234,7 @@ class Ros1Sink:
 
     def publish(self, msg: BagMessage) -> None:
         src = msg.decoded()
-        sec, nanosec = _stamp(src)
+        sec, nanosec = _stamp(msg, src)
         header = self._header_cls(seq=int(getattr(src.header, "seq", 0)),
                                   stamp=self._rospy.Time(sec, nanosec),
                                   frame_id=str(src.header.frame_id))
