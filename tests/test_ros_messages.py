@@ -356,6 +356,14 @@ def test_player_rebuilds_ros1_messages_as_the_ros2_bytes_of_the_same_frame(tmp_p
     ros2 = [ros2_cdr(m) for m in iter_bag(tmp_path / "two", {"camera/image_raw",
                                                               "camera/image_raw/compressed"})]
     assert ros1 == ros2 and len(ros1) == 2
+    # --restamp: the header stamp becomes the publishing time, the rest stays as recorded
+    from lanetorch.io.rosbag import _typestore
+
+    msg = next(iter_bag(tmp_path / "two", {"camera/image_raw"}))
+    msg.restamp_ns = 1_800_000_000_123_456_789
+    out = _typestore("ros2").deserialize_cdr(ros2_cdr(msg), msg.msgtype)
+    assert (out.header.stamp.sec, out.header.stamp.nanosec) == (1_800_000_000, 123_456_789)
+    assert (out.encoding, out.step, out.header.frame_id) == ("rgb8", 7 * 3 + 3, "cam")
 
 
 def test_ros_and_play_import_neither_rospy_nor_rclpy_until_they_start(capsys):
