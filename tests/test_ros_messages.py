@@ -359,7 +359,8 @@ def test_player_rebuilds_ros1_messages_as_the_ros2_bytes_of_the_same_frame(tmp_p
     # --restamp: the header stamp becomes the publishing time, the rest stays as recorded
     from lanetorch.io.rosbag import _typestore
 
-    msg = next(iter_bag(tmp_path / "two", {"camera/image_raw"}))
+    messages = iter_bag(tmp_path / "two", {"camera/image_raw"})  # the bag stays open
+    msg = next(messages)
     msg.restamp_ns = 1_800_000_000_123_456_789
     out = _typestore("ros2").deserialize_cdr(ros2_cdr(msg), msg.msgtype)
     assert (out.header.stamp.sec, out.header.stamp.nanosec) == (1_800_000_000, 123_456_789)
