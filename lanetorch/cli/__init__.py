@@ -30,8 +30,10 @@ COMMANDS = {
     "eval": ("score lane predictions (lanes.jsonl) against CULane / TuSimple / KITTI road / "
              "synthetic labels"),
     "info": "show the topics, message types, counts, duration and image sizes of ROS bags",
-    "ros": "run the ROS node lane_detection: camera/image_raw in; lane_detection/annotate, "
-           "/birdseye and /lanes out",
+    "ros": ("run the ROS node lane_detection (ROS 1, or ROS 2 with --ros2): camera/image_raw "
+            "in; lane_detection/annotate, /birdseye and /lanes out"),
+    "play": ("publish the images of ROS bags (ROS 1 .bag or ROS 2 folder) at their recorded "
+             "rate, to ROS 1 or ROS 2 (--ros2): a bag player for pip-only installs"),
     "filters": "noise study: add salt-and-pepper, Gaussian, Poisson and speckle noise, compare "
                "Gaussian and median filters by PSNR/SSIM, write tables and a figure",
     "calibrate": "calibrate a camera from chessboard photos (OpenCV); writes camera_matrix, "
@@ -47,6 +49,7 @@ DOCS = {
     "eval": "docs/evaluation.md",
     "info": "docs/rosbags.md",
     "ros": "docs/ros.md",
+    "play": "docs/ros.md",
     "filters": "docs/conditioning.md",
     "calibrate": "docs/conditioning.md",
 }
