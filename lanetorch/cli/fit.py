@@ -47,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
     p.add_argument("--select-bands", action="store_true",
                    help="fit which threshold bands are on as well as their edges")
+    p.add_argument("--bands", default=None, metavar="NAMES",
+                   help="with --select-bands: the bands it may switch on or off, comma "
+                        "separated (default: gradient,color,white_l,yellow_h,marking,edge)")
     p.add_argument("--tune-detection", action="store_true",
                    help="last, switch and move bands while the lanes found on the fit "
                         "frames improve (slower; see docs/fitting.md)")
@@ -113,6 +116,13 @@ def run(args: argparse.Namespace) -> int:
                         fit_geometry=not args.thresholds_only,
                         select_bands=args.select_bands, bev_range=args.bev_range,
                         tune_detection=args.tune_detection)
+        if args.bands:
+            names = tuple(n.strip() for n in args.bands.split(",") if n.strip())
+            unknown = sorted(set(names) - set(FitConfig().candidate_bands))
+            if unknown or not names:
+                raise InputError(f"--bands: unknown band(s) {', '.join(unknown) or '(none)'}; "
+                                 f"choose from {', '.join(FitConfig().candidate_bands)}")
+            cfg = dataclasses.replace(cfg, candidate_bands=names)
         # the frames' feature planes: every candidate band's when the bands are fitted
         features_for = init
         if cfg.select_bands:
