@@ -15,6 +15,7 @@ then switches bands on and off and moves their edges while the score improves.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -33,6 +34,14 @@ TOL_M = 0.3
 class _Frame:
     planes: dict[str, np.ndarray]          # uint8 (H, W) per feature plane
     ego_bev: list[np.ndarray] | None       # (N, 2) bird's-eye (u, v) of each ego lane
+    cache_key: tuple | None = None         # the thresholds the cached bird's-eye is of
+    cache: np.ndarray | None = None
+
+
+def _thresholds_key(th) -> tuple:
+    return tuple((n, b.low, b.high, b.enabled) for n, b in
+                 ((n, getattr(th, n)) for n in ("gradient", "color", "white_l", "yellow_h",
+                                                "marking", "edge"))) + (th.yellow_s_min,)
 
 
 class DetectionScorer:
@@ -67,6 +76,9 @@ class DetectionScorer:
                     ego = None
             self.frames.append(_Frame(planes, ego))
         self.scored = [f for f in self.frames if f.ego_bev is not None]
+        # the settings set_head starts from
+        self.initial = {"bev_min_length_m": ckpt.morphology.bev_min_length_m,
+                        **dataclasses.asdict(ckpt.line_fit)}
 
     def binary(self, frame: _Frame, th) -> np.ndarray:
         """The hard-mode combined binary (H, W) uint8 0/1 of one frame's planes."""
@@ -100,11 +112,26 @@ class DetectionScorer:
             out = remove_small_blobs(out, m.min_blob_px)
         return out
 
+    def set_head(self, **changes) -> None:
+        """Score with other head settings: ``bev_min_length_m`` (morphology) or any
+        ``LineFitParams`` field."""
+        m, lf = self.ckpt.morphology, self.ckpt.line_fit
+        if "bev_min_length_m" in changes:
+            m = dataclasses.replace(m, bev_min_length_m=changes.pop("bev_min_length_m"))
+        lf = dataclasses.replace(lf, **changes)
+        self.ckpt = dataclasses.replace(self.ckpt, morphology=m, line_fit=lf)
+        self.len_px = bev_length_px(self.ckpt)
+
     def bev(self, frame: _Frame, th) -> np.ndarray:
-        wb, hb = self.ckpt.bev_size
-        warped = cv2.warpPerspective(self.binary(frame, th) * np.uint8(255), self.H, (wb, hb),
-                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        bev = (warped >= 128).astype(np.uint8)
+        key = _thresholds_key(th)
+        if frame.cache_key != key:
+            # the warped binary depends on the thresholds only: head settings reuse it
+            wb, hb = self.ckpt.bev_size
+            warped = cv2.warpPerspective(self.binary(frame, th) * np.uint8(255), self.H,
+                                         (wb, hb), flags=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT)
+            frame.cache_key, frame.cache = key, (warped >= 128).astype(np.uint8)
+        bev = frame.cache
         return bev_length_filter(bev, self.len_px) if self.len_px > 1 else bev
 
     def frame_score(self, frame: _Frame, th) -> float:
@@ -128,18 +155,47 @@ class DetectionScorer:
         return float(np.mean([self.frame_score(f, th) for f in self.scored]))
 
 
+# head settings the detection stage may choose among: pixels in runs shorter than this
+# along the road are dropped (0 keeps raised pavement markers, 1 m keeps only long paint),
+# and how significant a histogram peak must be to start a lane
+HEAD_OPTIONS = {"bev_min_length_m": (0.0, 0.25, 0.5, 1.0),
+                "base_peak_share": (0.05, 0.1, 0.2, 0.5)}
+
+
 def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
                        sweeps: int = 3, min_gain: float = 0.005,
-                       steps: tuple[float, ...] = (4.0, 8.0, 16.0, 32.0)) -> tuple[object, list]:
+                       steps: tuple[float, ...] = (4.0, 8.0, 16.0, 32.0),
+                       head_options: dict | None = None) -> tuple[object, dict, list]:
     """Coordinate search on the detection score: each candidate band in turn is switched
     on or off, or has its low or high edge moved by one of ``steps`` (0-255 levels; hue
-    by half), keeping the best change that gains at least ``min_gain``; up to ``sweeps``
-    rounds. Returns the thresholds and the trace [(band, change, score)]."""
+    by half), and each head setting of ``head_options`` (default :data:`HEAD_OPTIONS`)
+    tries its values, keeping the best change that gains at least ``min_gain``; up to
+    ``sweeps`` rounds. Returns the thresholds, the head settings chosen and the trace
+    [(band or setting, change, score)]."""
     th = copy.deepcopy(th)
+    head_options = HEAD_OPTIONS if head_options is None else head_options
+    head: dict = {}
     best = scorer.score(th)
     trace: list = [("start", "", round(best, 4))]
     for _ in range(sweeps):
         improved = False
+        for key, values in head_options.items():
+            current = head.get(key)
+            choice = None
+            for value in values:
+                scorer.set_head(**{key: value})
+                s = scorer.score(th)
+                if s > best + min_gain and (choice is None or s > choice[0]):
+                    choice = (s, value)
+            if choice is not None:
+                best, value = choice
+                head[key] = value
+                trace.append((key, f"{value}", round(best, 4)))
+                improved = True
+            if key in head:
+                scorer.set_head(**{key: head[key]})
+            elif current is None:
+                scorer.set_head(**{key: _initial(scorer, key)})
         for name in candidates:
             top = 180.0 if name == "yellow_h" else 255.0
             scale = 0.5 if name == "yellow_h" else 1.0
@@ -171,4 +227,8 @@ def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
                 improved = True
         if not improved:
             break
-    return th, trace
+    return th, head, trace
+
+
+def _initial(scorer: DetectionScorer, key: str):
+    return scorer.initial[key]

@@ -420,14 +420,20 @@ class Fitter:
         planes = set(self.names)
         allowed = self.cfg.candidate_bands if self.cfg.select_bands else tuple(BAND_RANGES)
         candidates = tuple(n for n in BAND_RANGES if n in planes and n in allowed)
-        tuned, trace = tune_for_detection(self.current_thresholds(), scorer, candidates)
+        tuned, head, trace = tune_for_detection(self.current_thresholds(), scorer, candidates)
         self.detection_trace = trace
         history["detection"] = [t[2] for t in trace]
         th = copy.deepcopy(ckpt.thresholds)
         for n in BAND_RANGES:
             b = getattr(tuned, n)
             setattr(th, n, Band(round(b.low, 3), round(b.high, 3), b.enabled))
-        return dataclasses.replace(ckpt, thresholds=th)
+        morphology, line_fit = ckpt.morphology, ckpt.line_fit
+        if "bev_min_length_m" in head:
+            morphology = dataclasses.replace(morphology,
+                                             bev_min_length_m=head.pop("bev_min_length_m"))
+        line_fit = dataclasses.replace(line_fit, **head)
+        return dataclasses.replace(ckpt, thresholds=th, morphology=morphology,
+                                   line_fit=line_fit)
 
     def roll_prior(self) -> torch.Tensor:
         """A weak pull of the roll towards level, for real labels only. With two lanes and
