@@ -28,9 +28,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from lanetorch.checkpoint import Checkpoint
-from lanetorch.errors import InputError
+from lanetorch.errors import InputError, describe_error
 from lanetorch.io import bag_outputs
-from lanetorch.io.atomic import atomic_write_text
+from lanetorch.io.atomic import atomic_write_text, remove_stale_temporaries
 from lanetorch.io.bag_outputs import (
     OUTPUT_FILES,
     WRITER_UNAVAILABLE,
@@ -45,34 +45,14 @@ ANNOTATE_TOPIC, BIRDSEYE_TOPIC = bag_outputs.ANNOTATE_TOPIC, bag_outputs.BIRDSEY
 
 
 def is_bag(path: str | Path) -> bool:
-    """A ROS1 ``.bag`` file, a ROS2 bag folder (has ``metadata.yaml``) or its .db3/.mcap."""
+    """A ROS1 ``.bag`` file (any case), a ROS2 bag folder (has ``metadata.yaml``) or its
+    .db3/.mcap."""
     path = Path(path)
-    if path.suffix == ".bag":
+    if path.suffix.lower() == ".bag":
         return True
     if path.is_dir():
         return (path / "metadata.yaml").exists()
-    return path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").exists()
-
-
-def expand_bag_folders(inputs: Iterable[str | Path]) -> list[str]:
-    """Replace each folder that holds bags (``*.bag`` files, ROS2 bag folders) by those bags,
-    sorted; the folder itself stays too if it also holds images."""
-    from lanetorch.io.frames import IMAGE_EXTENSIONS
-
-    out: list[str] = []
-    for raw in inputs:
-        p = Path(raw)
-        if p.is_dir() and not (p / "metadata.yaml").exists():
-            entries = sorted(p.iterdir())
-            bags = [q for q in entries if (q.is_file() and q.suffix == ".bag")
-                    or (q.is_dir() and (q / "metadata.yaml").exists())]
-            if bags:
-                out.extend(str(q) for q in bags)
-                if any(q.suffix.lower() in IMAGE_EXTENSIONS for q in entries):
-                    out.append(str(p))
-                continue
-        out.append(str(raw))
-    return out
+    return path.suffix.lower() in (".db3", ".mcap") and (path.parent / "metadata.yaml").exists()
 
 
 @dataclass
@@ -120,11 +100,20 @@ class BagResult:
         return self.frames / self.seconds if self.seconds > 0 else 0.0
 
 
-def bag_signature(bag: Path) -> dict:
-    """Size and mtime of a bag (a ROS2 folder: of its files), to notice a changed input."""
-    files = [bag] if bag.is_file() else sorted(p for p in bag.rglob("*") if p.is_file())
+def file_signature(path: Path) -> dict:
+    """Size and mtime of an input (a folder: of its files), to notice a changed input."""
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
     return {"size": sum(p.stat().st_size for p in files),
             "mtime_ns": max((p.stat().st_mtime_ns for p in files), default=0)}
+
+
+bag_signature = file_signature
+
+
+def same_input(recorded, path: Path) -> bool:
+    """Whether a marker's recorded input is ``path`` (the same file, however spelled)."""
+    return isinstance(recorded, str) and os.path.realpath(recorded) == os.path.realpath(path)
 
 
 def run_key(options: BagOptions) -> dict:
@@ -143,9 +132,11 @@ def finished_result(job: BagJob) -> BagResult | None:
         return None
     try:
         done = json.loads(marker.read_text())
+        signature = bag_signature(job.bag)
     except (OSError, ValueError):
         return None
-    if done.get("signature") != bag_signature(job.bag) or \
+    if not isinstance(done, dict) or not same_input(done.get("bag"), job.bag) or \
+            done.get("signature") != signature or \
             done.get("key") != run_key(job.options):
         return None
     if not all((job.out_dir / name).exists() for name in done.get("outputs", OUTPUT_FILES)):
@@ -155,24 +146,30 @@ def finished_result(job: BagJob) -> BagResult | None:
                      outputs=done.get("outputs", []))
 
 
+def bag_output_names(bags: list[Path], reserved: tuple[str, ...] = ()) -> tuple[list[str],
+                                                                                  list[str]]:
+    """A unique folder name per bag, from its path relative to the bags' common root
+    (:mod:`lanetorch.io.output_names`); returns (names, notes on renames)."""
+    from lanetorch.io.output_names import RESERVED, OutputNames, common_root, relative_stem
+
+    paths = [b.parent if b.suffix.lower() in (".db3", ".mcap") else b for b in bags]
+    root = common_root(paths)
+    names = OutputNames(RESERVED + tuple(reserved), folders=True)
+    out = [names.claim(relative_stem(p, root, keep_suffix=p.is_dir()), p) for p in paths]
+    return out, names.notes
+
+
 def plan_jobs(bags: Iterable[str | Path], out: str | Path, options: BagOptions,
               subfolders: bool | None = None) -> list[BagJob]:
     """One job per bag. A single bag writes into ``out``, several (or ``subfolders``) into
-    ``out/<bag name>`` (``_2``, ``_3`` appended when two bags share a name)."""
+    ``out/<name>``, the bag's path relative to the bags' common root without its suffix
+    (``_bag``, ``_2``, ... appended when two bags would share a name)."""
     bags = [Path(b) for b in bags]
     out = Path(out)
     if not (len(bags) > 1 if subfolders is None else subfolders):
         return [BagJob(bags[0], out, options)]
-    jobs, used = [], set()
-    for bag in bags:
-        base = bag.parent.name if bag.suffix in (".db3", ".mcap") else bag.stem
-        name, k = base, 1
-        while name in used:
-            k += 1
-            name = f"{base}_{k}"
-        used.add(name)
-        jobs.append(BagJob(bag, out / name, options))
-    return jobs
+    names, _ = bag_output_names(bags)
+    return [BagJob(bag, out / name, options) for bag, name in zip(bags, names, strict=True)]
 
 
 def _batches(frames: Iterator[BagFrame], size: int) -> Iterator[list[BagFrame]]:
@@ -186,13 +183,22 @@ def _batches(frames: Iterator[BagFrame], size: int) -> Iterator[list[BagFrame]]:
         yield batch
 
 
+# a frame rate from header stamps outside this is not a camera's (stamps an hour apart,
+# or all equal): the videos then take the fallback
+STAMP_FPS_RANGE = (1.0, 1000.0)
+
+
 def _stamp_fps(batch: list[BagFrame], fallback: float) -> float:
-    """Frame rate from the header stamps of the first frames (median spacing)."""
+    """Frame rate from the header stamps of the first frames (median spacing), or
+    ``fallback`` when that is not a camera's rate (:data:`STAMP_FPS_RANGE`)."""
     import numpy as np
 
     gaps = np.diff([f.stamp_ns for f in batch]) if len(batch) > 1 else np.array([])
     gaps = gaps[gaps > 0]
-    return float(1e9 / np.median(gaps)) if gaps.size else fallback
+    if not gaps.size:
+        return fallback
+    fps = float(1e9 / np.median(gaps))
+    return fps if STAMP_FPS_RANGE[0] <= fps <= STAMP_FPS_RANGE[1] else fallback
 
 
 def process_bag(job: BagJob, show_progress: bool | None = None) -> BagResult:
@@ -202,25 +208,31 @@ def process_bag(job: BagJob, show_progress: bool | None = None) -> BagResult:
     if existing is not None:
         return existing
     start = time.perf_counter()
+    created = not job.out_dir.exists()
     try:
         frames, detected = _process(job, show_progress)
+        signature = bag_signature(job.bag)
     except InputError as exc:
-        return _failed(job, str(exc), start)
-    except Exception as exc:  # an unexpected bug must not stop the other bags
-        return _failed(job, f"{job.bag}: {type(exc).__name__}: {exc}", start)
+        return _failed(job, str(exc), start, created)
+    except Exception as exc:  # an unexpected bug or a failed write must not stop the others
+        message = describe_error(exc)
+        return _failed(job, message if str(job.bag) in message else f"{job.bag}: {message}",
+                       start, created)
     seconds = time.perf_counter() - start
     result = BagResult(str(job.bag), str(job.out_dir), "ok", frames, detected, seconds,
                        outputs=list(OUTPUT_FILES))
-    atomic_write_text(job.out_dir / DONE_MARKER, json.dumps(
-        {"bag": str(job.bag), "key": run_key(job.options), "signature": bag_signature(job.bag),
-         "frames": frames, "detected": detected, "seconds": seconds,
-         "outputs": list(OUTPUT_FILES)}) + "\n")
+    with contextlib.suppress(OSError):  # without the marker the bag is merely redone
+        atomic_write_text(job.out_dir / DONE_MARKER, json.dumps(
+            {"bag": str(job.bag), "key": run_key(job.options), "signature": signature,
+             "frames": frames, "detected": detected, "seconds": seconds,
+             "outputs": list(OUTPUT_FILES)}) + "\n")
     return result
 
 
-def _failed(job: BagJob, message: str, start: float) -> BagResult:
-    with contextlib.suppress(OSError):
-        job.out_dir.rmdir()  # only if empty: we leave no half-written output behind
+def _failed(job: BagJob, message: str, start: float, created: bool) -> BagResult:
+    if created:  # a folder this job made, and only if empty: the user's folders stay
+        with contextlib.suppress(OSError):
+            job.out_dir.rmdir()
     return BagResult(str(job.bag), str(job.out_dir), "failed",
                      seconds=time.perf_counter() - start, error=message)
 
@@ -257,6 +269,8 @@ def _process_with(job: BagJob, show_progress: bool | None,
     first = next(batches)
     fps = opts.fps or _stamp_fps(first, opts.default_fps)
     out = job.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)  # what killed runs left here
     # If a previous run left a marker for an older input, it no longer describes the outputs.
     with contextlib.suppress(FileNotFoundError):
         (out / DONE_MARKER).unlink()
@@ -316,9 +330,60 @@ def run_jobs(jobs: list[BagJob], workers: int = 1, ray_address: str | None = Non
     return [results[i] for i in range(len(jobs))]
 
 
+class _Worker:
+    """One worker process and its end of a pipe; it runs one job at a time."""
+
+    def __init__(self, ctx):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc.start()
+        child.close()
+        self.job: int | None = None
+
+    def stop(self, timeout: float = 10.0) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self.conn.send(None)
+        self.proc.join(timeout)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(5)
+        self.conn.close()
+
+
+def _worker_main(conn) -> None:
+    """A worker: run the jobs it is sent until it gets None (or the parent is gone)."""
+    import signal
+
+    # Ctrl-C goes to the whole process group; the parent decides and stops the workers
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        conn.send(process_bag(job, False))
+
+
+def _death(job: BagJob, exitcode: int | None) -> str:
+    import signal
+
+    if exitcode is not None and exitcode < 0:
+        try:
+            how = f"killed by signal {-exitcode} ({signal.Signals(-exitcode).name})"
+        except ValueError:
+            how = f"killed by signal {-exitcode}"
+    else:
+        how = f"exit code {exitcode}"
+    return f"{job.bag}: the worker process died ({how}; out of memory?)"
+
+
 def _run_processes(jobs, workers, on_result) -> list[BagResult]:
+    """Jobs on ``workers`` processes. A worker that dies (killed, out of memory) fails the
+    bag it was on and no other: a new worker takes its place for the bags still to do."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing.connection import wait
 
     threads = max(1, (os.cpu_count() or 1) // workers)
     for job in jobs:
@@ -326,20 +391,67 @@ def _run_processes(jobs, workers, on_result) -> list[BagResult]:
             job.options.torch_threads = threads
     # spawn, not fork: forking a process that already runs torch threads can deadlock
     ctx = multiprocessing.get_context("spawn")
+    todo = list(range(len(jobs)))
     results: dict[int, BagResult] = {}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(process_bag, job, False): i for i, job in enumerate(jobs)}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            try:
-                results[i] = fut.result()
-            except Exception as exc:  # the worker process died (killed, out of memory)
-                job = jobs[i]
-                results[i] = BagResult(str(job.bag), str(job.out_dir), "failed",
-                                       error=f"{job.bag}: worker died: {type(exc).__name__}: "
-                                             f"{exc}")
-            on_result(results[i])
+    created = {i: not job.out_dir.exists() for i, job in enumerate(jobs)}
+    pool: list[_Worker] = []
+    try:
+        while todo or any(w.job is not None for w in pool):
+            while todo and (len(pool) < workers or any(w.job is None for w in pool)):
+                idle = next((w for w in pool if w.job is None), None)
+                if idle is None:
+                    idle = _Worker(ctx)
+                    pool.append(idle)
+                i = todo.pop(0)
+                idle.job = i
+                try:
+                    idle.conn.send(jobs[i])
+                except (OSError, ValueError):
+                    pass  # it died already: noticed below
+            busy = [w for w in pool if w.job is not None]
+            ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy])
+            for w in busy:
+                i = w.job
+                result, dead = None, w.proc.sentinel in ready
+                if w.conn in ready:
+                    try:
+                        result = w.conn.recv()
+                    except (EOFError, OSError):
+                        dead = True  # its end of the pipe closed: it is exiting
+                if result is None and dead:
+                    w.proc.join(5)
+                    job = jobs[i]
+                    _clean_after_death(job, created[i])
+                    result = BagResult(str(job.bag), str(job.out_dir), "failed",
+                                       error=_death(job, w.proc.exitcode))
+                    w.conn.close()
+                    pool.remove(w)  # replaced by a fresh worker when there is work
+                if result is not None:
+                    w.job = None
+                    results[i] = result
+                    on_result(result)
+    finally:
+        for w in pool:
+            if w.job is not None:  # interrupted: stop at once
+                w.proc.terminate()
+            w.stop()
     return [results[i] for i in range(len(jobs))]
+
+
+def _clean_after_death(job: BagJob, created: bool) -> None:
+    """What a dead worker could not clean up itself: its temporaries, and its folder if
+    it made it and it is empty."""
+    for _ in range(20):  # the worker's writer process removes its files on its own
+        remove_stale_temporaries(job.out_dir)
+        try:
+            if not any(".tmp" in p.name for p in job.out_dir.iterdir()):
+                break
+        except OSError:
+            break
+        time.sleep(0.1)
+    if created:
+        with contextlib.suppress(OSError):
+            job.out_dir.rmdir()
 
 
 def _run_ray(jobs, address: str, on_result) -> list[BagResult]:
@@ -387,22 +499,41 @@ def _ray_process_bag(job: BagJob) -> BagResult:
     return process_bag(job, False)
 
 
-def summary_table(results: list[BagResult]) -> str:
-    """A plain-text table: bag, status, frames, detected %, frames/s, output folder, errors."""
-    head = ("bag", "status", "frames", "detected %", "frames/s", "output")
-    rows = [(Path(r.bag).name, r.status, str(r.frames), f"{r.detected_pct:.1f}",
-             f"{r.fps:.1f}", "-" if r.status == "failed" else r.out_dir) for r in results]
+def summary_table(results: list[BagResult], what: str = "bag",
+                  names: list[str] | None = None) -> str:
+    """A plain-text table: input (``names``, default the file names), status, frames,
+    detected %, frames/s, output folder; then the counts and one line per problem."""
+    names = names or [Path(r.bag).name for r in results]
+    head = (what, "status", "frames", "detected %", "frames/s", "output")
+    rows = [(name, r.status, str(r.frames), f"{r.detected_pct:.1f}",
+             f"{r.fps:.1f}", "-" if r.status == "failed" else r.out_dir)
+            for name, r in zip(names, results, strict=True)]
     widths = [max(len(x) for x in col) for col in zip(head, *rows, strict=True)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
-    lines += [fmt.format(*row) for row in rows]
+    lines = [fmt.format(*head).rstrip(), fmt.format(*("-" * w for w in widths))]
+    lines += [fmt.format(*row).rstrip() for row in rows]
     failed = [r for r in results if r.status == "failed"]
+    partial = [r for r in results if r.status == "partial"]
     total = sum(r.frames for r in results)
-    lines.append(f"{len(results)} bags, {total} frames, "
+    lines.append(f"{len(results)} {what}s, {total} frames, "
                  f"{sum(r.status == 'skipped' for r in results)} skipped (already done), "
-                 f"{len(failed)} failed")
+                 f"{len(failed)} failed" + (f", {len(partial)} partial" if partial else ""))
+    lines += [f"PARTIAL {r.error}" for r in partial]
     lines += [f"FAILED {r.error}" for r in failed]
     return "\n".join(lines)
+
+
+def check_summary_json(path: str | Path | None) -> None:
+    """Refuse a ``--summary-json`` that cannot be written, before any work is done."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"--summary-json {p}: is a folder; give a file name such as "
+                         f"{p / 'summary.json'}")
+    parent = p.parent if str(p.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"--summary-json {p}: {parent} is not a folder")
 
 
 def run_bags(bags: list[str | Path], out: str | Path, options: BagOptions, workers: int = 1,
@@ -410,6 +541,7 @@ def run_bags(bags: list[str | Path], out: str | Path, options: BagOptions, worke
              subfolders: bool | None = None, stream=None) -> int:
     """Process bags, print a line per finished bag and the summary; 1 if any bag failed."""
     stream = stream or sys.stdout
+    check_summary_json(summary_json)
     jobs = plan_jobs(bags, out, options, subfolders)
 
     def report(r: BagResult) -> None:

@@ -162,12 +162,20 @@ class LaneDetector:
         self.tracker.reset()
         self._failing = False
 
+    def check_frame(self, bgr: np.ndarray, source: str) -> None:
+        """Raise :class:`InputError` (naming ``source``) if this frame cannot be processed
+        (empty, another size without ``resize``, not the calibration's size)."""
+        self._prepare(bgr, source)
+
     def _prepare(self, bgr: np.ndarray, source: str) -> np.ndarray:
         w, h = self.ckpt.image_size
         if bgr is None or bgr.size == 0:
             raise InputError(f"{source}: empty frame")
         if self.undistort is not None:
-            bgr = self.undistort(bgr)
+            try:
+                bgr = self.undistort(bgr)
+            except InputError as exc:  # name the frame, not just "frame"
+                raise InputError(f"{source}: {str(exc).removeprefix('frame: ')}") from exc
         if bgr.shape[:2] != (h, w):
             if not self.resize:
                 raise InputError(

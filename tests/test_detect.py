@@ -64,7 +64,8 @@ def test_detect_video_writes_videos_and_records(tmp_path):
 
 def test_wrong_size_frame_is_a_clear_error(tmp_path, capsys):
     png = shared_path("mp1", "frames", "test_snow.png")
-    assert main(["detect", str(png), "--preset", "highway", "--out", str(tmp_path)]) == 2
+    # the input fails alone (exit 1, as for a failed bag), named with the two sizes
+    assert main(["detect", str(png), "--preset", "highway", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "test_snow.png" in err and "1242x374" in err and "1242x375" in err
     assert not (tmp_path / "lanes.jsonl").exists()
@@ -76,7 +77,7 @@ def test_wrong_size_frame_is_a_clear_error(tmp_path, capsys):
 def test_corrupt_image_is_named(tmp_path, capsys, content):
     bad = tmp_path / "broken.png"
     bad.write_bytes(content)
-    assert main(["detect", str(bad), "--preset", "gem", "--out", str(tmp_path / "o")]) == 2
+    assert main(["detect", str(bad), "--preset", "gem", "--out", str(tmp_path / "o")]) == 1
     assert "broken.png" in capsys.readouterr().err
     assert not (tmp_path / "o" / "lanes.jsonl").exists()
 

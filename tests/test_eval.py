@@ -69,16 +69,19 @@ def test_eval_cli_writes_csv_summary_and_picture(tmp_path, capsys):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
-def test_pairing_by_source_then_by_order(tmp_path):
+def test_pairing_by_frame_name_never_by_order(tmp_path):
     ys = _write_synthetic(tmp_path)
     frames = read_labels(tmp_path, "synthetic")
     recs = [_record(i, f"run/f{i}.jpg", 120, 280, ys) for i in (2, 0)]
     paired = pair_records(recs, frames)
     assert [None if r is None else r["frame"] for r in paired] == [0, None, 2]
+    # records that name no frame are refused even when the counts agree
     unnamed = [_record(i, None, 120, 280, ys) for i in range(3)]
-    assert pair_records(unnamed, frames) == unnamed
     with pytest.raises(InputError, match="cannot be paired"):
-        pair_records(unnamed[:2], frames, "p.jsonl")
+        pair_records(unnamed, frames, "p.jsonl")
+    others = [_record(i, f"other/g{i}.png", 120, 280, ys) for i in range(3)]
+    with pytest.raises(InputError, match="names any labelled frame"):
+        pair_records(others, frames, "p.jsonl")
 
 
 def test_bad_prediction_file_names_line(tmp_path):

@@ -9,6 +9,8 @@ import argparse
 import importlib
 import sys
 
+from lanetorch.cli import errors
+
 COMMANDS = ["detect", "demo", "synth", "fit", "eval", "info", "ros", "filters", "calibrate"]
 
 
@@ -26,6 +28,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
             raise
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
+        errors.add_debug_argument(p)
         p.set_defaults(_run=module.run)
     return parser
 
@@ -34,8 +37,5 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     # the sub-command is the first argument (the top level has no options but --help)
     args = build_parser(argv[0] if argv and argv[0] in COMMANDS else None).parse_args(argv)
-    try:
-        return int(args._run(args) or 0)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    # every error becomes one line (a traceback only with --debug): lanetorch/cli/errors.py
+    return errors.run_command(args)

@@ -16,11 +16,16 @@ HELP = ("calibrate a camera from chessboard photos (OpenCV); writes camera_matri
 
 
 def _pattern(text: str) -> tuple[int, int]:
+    import argparse
+
     try:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError as exc:
-        raise ValueError(f"--pattern must be COLSxROWS of inner corners, e.g. 9x6: {text!r}") \
-            from exc
+        raise argparse.ArgumentTypeError(
+            f"expected COLSxROWS of inner corners, e.g. 9x6, got {text!r}") from exc
+    if not (2 <= cols <= 100 and 2 <= rows <= 100):
+        raise argparse.ArgumentTypeError(
+            f"expected 2 to 100 inner corners per row and per column, got {text!r}")
     return cols, rows
 
 
@@ -33,9 +38,19 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    import cv2
+
+    from lanetorch.io.atomic import check_output_file
+
+    check_output_file(args.out)
     root = Path(args.images)
     if root.is_dir():
-        paths = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS)
+        try:
+            paths = sorted(p for p in root.iterdir()
+                           if p.suffix.lower() in IMAGE_EXTENSIONS and p.is_file())
+        except OSError as exc:
+            print(f"error: {root}: cannot list the folder: {exc.strerror}", file=sys.stderr)
+            return 1
     elif root.is_file():
         paths = [root]
     else:
@@ -44,6 +59,13 @@ def run(args) -> int:
     if not paths:
         print(f"error: {root}: no images ({', '.join(sorted(IMAGE_EXTENSIONS))})",
               file=sys.stderr)
+        return 1
+    unreadable = [p for p in paths if cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) is None]
+    for p in unreadable:  # each bad photo is left out, not the calibration
+        print(f"warning: {p}: not a readable image; skipped", file=sys.stderr)
+    paths = [p for p in paths if p not in unreadable]
+    if not paths:
+        print(f"error: {root}: none of the images is readable", file=sys.stderr)
         return 1
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SizeMismatchWarning)

@@ -4,25 +4,30 @@ shadows) with the scene generator, then detect lanes in it with the highway chec
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from lanetorch.cli import types
 
 HELP = "render a synthetic highway drive and detect lanes in it"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="demo_out", help="output folder")
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seconds", type=types.SECONDS, default=10.0,
+                   help="length of the drive (default 10 s)")
+    p.add_argument("--seed", type=types.SEED, default=1)
     p.add_argument("--preset", default="highway")
 
 
 def run(args: argparse.Namespace) -> int:
+    from lanetorch.checkpoint import load_preset
     from lanetorch.cli import main
+    from lanetorch.io.atomic import prepare_output_folder
     from synthetic_data import SCENARIOS, write_dataset
 
-    out = Path(args.out)
+    load_preset(args.preset)  # a wrong name is refused before the drive is rendered
+    out = prepare_output_folder(args.out)
     scenario = SCENARIOS["highway"]
-    n_frames = int(round(args.seconds * scenario.rate_hz))
+    n_frames = max(1, int(round(args.seconds * scenario.rate_hz)))
     print(f"rendering {n_frames} frames of a synthetic highway drive into {out / 'input'}")
     write_dataset(out / "input", "highway", n_frames, args.seed,
                   conditions={"shadow": 0.6}, video=True)

@@ -1,27 +1,24 @@
 """Detect lanes in images, folders of images, videos and ROS bags; write annotated pictures or
 videos, bird's-eye views and ``lanes.jsonl`` (bags: also ``annotated.bag``; many bags run in
-parallel processes or on Ray, see ``lanetorch.batch``)."""
+parallel processes or on Ray, see ``lanetorch.batch``).
+
+Every input succeeds or fails alone (``lanetorch.frames_batch``, ``lanetorch.batch``): a
+line names each one that fails and why, the others are processed, the run writes all it
+did, prints a summary and exits with 1 when any input failed (2: bad arguments or
+checkpoint, nothing done). Finished work is skipped when the same command runs again.
+"""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
-import cv2
-
-from lanetorch.checkpoint import CheckpointError
+from lanetorch.cli import types
 from lanetorch.cli.common import add_checkpoint_arguments, checkpoint_from_args
-from lanetorch.errors import InputError
-from lanetorch.io.atomic import atomic_path
-from lanetorch.io.frames import Frame, iter_video, list_inputs, read_image, video_info
-from lanetorch.io.progress import Progress
 from lanetorch.io.rosbag import DEFAULT_TOPIC
-from lanetorch.io.video import VideoWriter
-from lanetorch.output.records import full_record
-from lanetorch.pipeline import LaneDetector
 
 HELP = "detect lanes in images, image folders, videos and ROS bags"
 
@@ -33,8 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     # Memory grows with the batch (about 55 MB per 1242x375 frame on CPU); 4 keeps a
     # detect run on such frames well under 1 GiB, and larger batches are not faster on CPU.
-    p.add_argument("--batch-size", type=int, default=4,
-                   help="frames per tensor batch (default 4; memory grows with it)")
+    p.add_argument("--batch-size", type=types.BATCH_SIZE, default=4,
+                   help="frames per tensor batch, 1 to 256 (default 4; memory grows with it)")
     p.add_argument("--backend", choices=["torch", "opencv"], default="opencv",
                    help="opencv (default, fastest) or torch (the tensor ops in hard mode); "
                    "both give the same masks")
@@ -45,147 +42,164 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "across them, and annotated.mp4 / birdseye.mp4 as for a video")
     p.add_argument("--calibration", help="calibration JSON from `lanetorch calibrate`: "
                    "undistort frames first")
-    p.add_argument("--fps", type=float, default=None, help="frame rate of output videos "
-                   "(default: the video's, or for a bag the rate of its header stamps)")
+    p.add_argument("--fps", type=types.FPS, default=None, help="frame rate of output videos, "
+                   "0.1 to 1000 (default: the video's, or for a bag the rate of its header "
+                   "stamps)")
+    p.add_argument("--force", action="store_true",
+                   help="redo inputs whose outputs are already finished")
     bags = p.add_argument_group("ROS bags")
     bags.add_argument("--topic", default=DEFAULT_TOPIC,
                       help=f"image topic, leading slash optional (default {DEFAULT_TOPIC})")
-    bags.add_argument("--workers", type=int, default=1,
+    bags.add_argument("--workers", type=types.WORKERS, default=1,
                       help="bags processed in parallel processes (default 1)")
     bags.add_argument("--ray", metavar="auto|ADDRESS", default=None,
                       help="run one Ray task per bag: 'auto' joins the running cluster or "
                       "starts a local one; ADDRESS joins that cluster (needs lanetorch[ray])")
-    bags.add_argument("--force", action="store_true",
-                      help="redo bags whose output folder is already finished")
     bags.add_argument("--summary-json", default=None,
-                      help="also write the per-bag summary as JSON to this file")
+                      help="also write the per-input summary as JSON to this file")
 
 
-def _batches(frames, size):
-    batch = []
-    for f in frames:
-        batch.append(f)
-        if len(batch) == size:
-            yield batch
-            batch = []
-    if batch:
-        yield batch
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
-def run_frames(det: LaneDetector, frames, n_frames, lanes_file, desc, start_index=0,
-               on_result=None, batch_size=8) -> tuple[int, int]:
-    """Run ``det`` over ``frames`` (iterable of :class:`Frame`), writing one JSON line per
-    frame to ``lanes_file`` and calling ``on_result(frame, result)``; returns
-    (frames, detected)."""
-    n = detected = 0
-    with Progress(n_frames, desc) as bar:
-        for batch in _batches(frames, batch_size):
-            results = det.process([f.bgr for f in batch], [f.source for f in batch])
-            for f, r in zip(batch, results, strict=True):
-                rec = full_record(start_index + n, f.source, f.stamp_ns, r.record)
-                lanes_file.write(json.dumps(rec) + "\n")
-                detected += int(r.record["detected"])
-                n += 1
-                if on_result is not None:
-                    on_result(f, r)
-            bar.update(len(batch))
-    return n, detected
-
-
-def _write_png(path: Path, bgr) -> None:
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), bgr):
-            raise OSError(f"{path}: cannot write image")
-
-
-def detect_bags(args: argparse.Namespace, ckpt, bags: list[Path],
-                subfolders: bool | None) -> int:
-    """Bags: one output folder each (``--out`` itself for a single bag unless
-    ``subfolders``); 1 if any bag failed."""
-    from lanetorch.batch import BagOptions, run_bags
-
-    options = BagOptions(ckpt, topic=args.topic, batch_size=args.batch_size,
-                         resize=args.resize, backend=args.backend, fps=args.fps,
-                         calibration=args.calibration, force=args.force)
-    return run_bags(bags, args.out, options, workers=args.workers, ray_address=args.ray,
-                    summary_json=args.summary_json, subfolders=subfolders)
+def _report(r) -> None:
+    if r.status in ("failed", "partial"):
+        _say(f"[{r.status}] {r.error}")
+    else:
+        _say(f"[{r.status}] {r.bag}: {r.frames} frames, {r.fps:.1f} frames/s")
 
 
 def detect(args: argparse.Namespace) -> int:
-    from lanetorch.batch import expand_bag_folders
+    from lanetorch.batch import (
+        BagJob,
+        BagOptions,
+        BagResult,
+        bag_output_names,
+        check_summary_json,
+        run_jobs,
+        summary_table,
+    )
+    from lanetorch.io.atomic import prepare_output_folder
+    from lanetorch.io.inputs import collect_inputs
+    from lanetorch.io.output_names import OutputNames, common_root, relative_stem
 
+    # everything that would stop the whole run is checked before any work is done
     ckpt = checkpoint_from_args(args)
-    args.inputs = expand_bag_folders(args.inputs)
-    inputs = list_inputs(args.inputs)
-    bags = [p for kind, p in inputs if kind == "bag"]
-    if bags and len(bags) == len(inputs):
-        return detect_bags(args, ckpt, bags, subfolders=None)
-    if bags:
-        # bags beside images/videos: each bag gets its own folder so nothing collides
-        rc_bags = detect_bags(args, ckpt, bags, subfolders=True)
-        args.inputs = [str(p) for kind, p in inputs if kind != "bag"]
-        rc = detect_frames(args, ckpt)
-        return rc or rc_bags
-    return detect_frames(args, ckpt)
-
-
-def detect_frames(args: argparse.Namespace, ckpt) -> int:
-    undistort = None
+    out = prepare_output_folder(args.out)
+    check_summary_json(args.summary_json)
     if args.calibration:
         from lanetorch.conditioning.calibration import Undistorter
-        undistort = Undistorter.from_file(args.calibration).apply
-    det = LaneDetector(ckpt, backend=args.backend, resize=args.resize, undistort=undistort)
-    inputs = list_inputs(args.inputs)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    images = [p for kind, p in inputs if kind == "image"]
-    videos = [p for kind, p in inputs if kind == "video"]
-    total = detected = 0
-    with atomic_path(out / "lanes.jsonl") as tmp_lanes, open(tmp_lanes, "w") as lanes:
+        Undistorter.from_file(args.calibration)
+
+    inputs, problems = collect_inputs(args.inputs, out)
+    for problem in problems:
+        _say(f"[failed] {problem}")
+    images = [i.path for i in inputs if i.kind == "image"]
+    folders = [i for i in inputs if i.kind in ("bag", "video")]
+    # one bag or video alone writes into --out itself; otherwise each gets its own folder,
+    # named after its path relative to the inputs' common root
+    alone = len(folders) == 1 and not images
+    if alone:
+        folder_names = [""]
+    else:
+        folder_names, notes = bag_output_names(
+            [i.path for i in folders], reserved=("annotated", "birdseye"))
+        for note in notes:
+            _say(note)
+    rows: list[tuple[str, BagResult]] = []
+
+    bag_jobs = []
+    bag_options = BagOptions(ckpt, topic=args.topic, batch_size=args.batch_size,
+                             resize=args.resize, backend=args.backend, fps=args.fps,
+                             calibration=args.calibration, force=args.force)
+    for i, name in zip(folders, folder_names, strict=True):
+        if i.kind == "bag":
+            bag_jobs.append((BagJob(i.path, out / name if name else out, bag_options), name))
+    if bag_jobs:
+        results = run_jobs([j for j, _ in bag_jobs], args.workers, args.ray,
+                           _report if len(bag_jobs) > 1 or images or len(folders) > 1
+                           else None)
+        rows += [(name or Path(j.bag).name, r) for (j, name), r in
+                 zip(bag_jobs, results, strict=True)]
+
+    if images or any(i.kind == "video" for i in folders):
+        from lanetorch.frames_batch import (
+            FrameOptions,
+            process_images,
+            process_sequence,
+            process_video,
+        )
+        from lanetorch.pipeline import LaneDetector
+
+        undistort = None
+        if args.calibration:
+            from lanetorch.conditioning.calibration import Undistorter
+            undistort = Undistorter.from_file(args.calibration).apply
+        det = LaneDetector(ckpt, backend=args.backend, resize=args.resize,
+                           undistort=undistort, quiet=True)
+        opts = FrameOptions(ckpt, backend=args.backend, resize=args.resize,
+                            calibration=args.calibration, fps=args.fps,
+                            batch_size=args.batch_size, force=args.force)
         if images:
-            with contextlib.ExitStack() as stack:
-                videos_out = [stack.enter_context(VideoWriter(out / name, args.fps or 10.0))
-                              for name in ("annotated.mp4", "birdseye.mp4")] \
-                    if args.sequence else []
+            root = common_root(images)
+            names = OutputNames()
+            named = [(p, names.claim(relative_stem(p, root), p)) for p in images]
+            for note in names.notes:
+                _say(note)
+            if args.sequence:
+                named.sort(key=lambda item: item[1])  # one drive, in name order
+                result, failures = process_sequence(det, named, out, opts)
+                _report(result)
+                rows.append((f"{len(images)} images (sequence)", result))
+                rows += [(Path(f.bag).name, f) for f in failures]
+            else:
+                results = process_images(det, named, out, opts, on_result=_report_failed)
+                done = [r for r in results if r.status != "failed"]
+                if done:  # one row for the images done, one per image that failed
+                    rows.append((f"{len(done)} images", _images_row(done, out)))
+                rows += [(relative_stem(Path(r.bag), root, keep_suffix=True), r)
+                         for r in results if r.status == "failed"]
+        for i, name in zip(folders, folder_names, strict=True):
+            if i.kind == "video":
+                r = process_video(det, i.path, out / name if name else out, opts)
+                if len(folders) > 1 or images or r.status != "ok":
+                    _report(r)
+                rows.append((name or i.path.name, r))
 
-                def save(f: Frame, r):
-                    _write_png(out / "annotated" / f"{f.name}.png", r.annotated_bgr)
-                    _write_png(out / "birdseye" / f"{f.name}.png", r.birdseye_bgr)
-                    for writer, picture in zip(videos_out, (r.annotated_bgr, r.birdseye_bgr),
-                                               strict=False):
-                        writer.write(picture)
-                    if not args.sequence:
-                        det.reset()
+    for problem in problems:  # the arguments that named nothing usable
+        given = problem.split(": ")[0]
+        rows.append((given, BagResult(given, "-", "failed", error=problem)))
+    results = [r for _, r in rows]
+    if bag_jobs and len(rows) == len(bag_jobs):  # bags only: the bags' table, as always
+        print(summary_table(results))
+    else:
+        if len(rows) > 1 or any(r.status in ("failed", "partial") for r in results):
+            print(summary_table(results, "input", [n for n, _ in rows]))
+        ok = [r for r in results if r.status != "failed"]
+        frames, detected = sum(r.frames for r in ok), sum(r.detected for r in ok)
+        print(f"{frames} frames, lanes detected in {detected} "
+              f"({100.0 * detected / max(frames, 1):.1f} %); wrote {out}")
+    if args.summary_json:
+        from lanetorch.io.atomic import atomic_write_text
+        atomic_write_text(args.summary_json, json.dumps([asdict(r) for r in results],
+                                                        indent=1))
+    return 1 if any(r.status in ("failed", "partial") for r in results) else 0
 
-                def frames():
-                    for p in images:
-                        yield Frame(read_image(p), str(p), p.stem)
 
-                n, d = run_frames(det, frames(), len(images), lanes, "detect images",
-                                  on_result=save,
-                                  batch_size=args.batch_size if args.sequence else 1)
-            total, detected = total + n, detected + d
-        for video in videos:
-            det.reset()
-            n_frames, fps = video_info(video)
-            sub = out if len(videos) == 1 else out / video.stem
-            with VideoWriter(sub / "annotated.mp4", args.fps or fps) as ann, \
-                    VideoWriter(sub / "birdseye.mp4", args.fps or fps) as bev:
-                def write(f: Frame, r, ann=ann, bev=bev):
-                    ann.write(r.annotated_bgr)
-                    bev.write(r.birdseye_bgr)
-                n, d = run_frames(det, iter_video(video), n_frames, lanes, f"detect {video.name}",
-                                  start_index=total, on_result=write,
-                                  batch_size=args.batch_size)
-            total, detected = total + n, detected + d
-    print(f"{total} frames, lanes detected in {detected} ({100.0 * detected / max(total, 1):.1f} %)"
-          f"; wrote {out}")
-    return 0
+def _report_failed(r) -> None:
+    if r.status == "failed":
+        _say(f"[failed] {r.error}")
+
+
+def _images_row(done, out: Path):
+    """One summary row for the images done (each failed one has its own row)."""
+    from lanetorch.batch import BagResult
+
+    status = "skipped" if all(r.status == "skipped" for r in done) else "ok"
+    return BagResult("images", str(out), status, sum(r.frames for r in done),
+                     sum(r.detected for r in done), sum(r.seconds for r in done))
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        return detect(args)
-    except (InputError, CheckpointError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return detect(args)

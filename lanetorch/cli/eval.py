@@ -15,6 +15,7 @@ from pathlib import Path
 
 import cv2
 
+from lanetorch.cli import types
 from lanetorch.errors import InputError
 from lanetorch.evaluation.evaluate import (
     evaluate,
@@ -23,7 +24,7 @@ from lanetorch.evaluation.evaluate import (
     scale_records,
 )
 from lanetorch.evaluation.worst_frames import worst_frames_image
-from lanetorch.io.atomic import atomic_path, atomic_write_text
+from lanetorch.io.atomic import atomic_path, atomic_write_text, prepare_output_folder
 from lanetorch.io.labels import FORMATS, read_labels
 from lanetorch.io.progress import Progress
 
@@ -38,11 +39,12 @@ def add_arguments(p) -> None:
     p.add_argument("--format", required=True, choices=FORMATS, help="label format")
     p.add_argument("--out", default=None,
                    help="output folder (default: an 'eval' folder beside --pred)")
-    p.add_argument("--worst", type=int, default=6, help="frames in the worst-frames picture")
+    p.add_argument("--worst", type=types.WORST_FRAMES, default=6,
+                   help="frames in the worst-frames picture (0: none)")
     p.add_argument("--only-predicted", action="store_true",
                    help="score only the labelled frames that have a prediction record "
                         "(when detect ran on a subset)")
-    p.add_argument("--tile-width", type=int, default=640,
+    p.add_argument("--tile-width", type=types.TILE_WIDTH_PX, default=640,
                    help="width in pixels of each frame in the worst-frames picture")
     p.add_argument("--pred-size", default=None, metavar="WxH",
                    help="pixel grid of the predicted points when it differs from the labelled "
@@ -87,6 +89,7 @@ def run(args) -> int:
         if args.pred_size:
             records = scale_records(records, _size(args.pred_size), frames)
         out = Path(args.out) if args.out else Path(args.pred).parent / "eval"
+        prepare_output_folder(out)
         with Progress(len(frames), "eval") as bar:
             result = evaluate(records, frames, args.pred, progress=bar)
     except InputError as exc:

@@ -6,6 +6,7 @@ import sys
 
 import cv2
 
+from lanetorch.cli import types
 from lanetorch.conditioning.noise_study import (
     DEFAULT_LEVELS,
     Sweep,
@@ -28,24 +29,32 @@ def add_arguments(parser) -> None:
                         help="folder for results.csv, summary.csv, summary.md, figure.png")
     parser.add_argument("--noise", nargs="+", choices=sorted(DEFAULT_LEVELS),
                         default=list(DEFAULT_LEVELS), help="noise kinds (default: all)")
-    parser.add_argument("--max-width", type=int, default=1280, metavar="PX",
+    parser.add_argument("--max-width", type=types.MAX_WIDTH_PX, default=1280, metavar="PX",
                         help="downscale wider images to this width first (default 1280)")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    parser.add_argument("--seed", type=types.SEED, default=0, help="noise seed (default 0)")
 
 
 def run(args) -> int:
+    from lanetorch.io.atomic import prepare_output_folder
+
+    prepare_output_folder(args.out)
     images = []
+    failed = 0
     for path in args.image:
         try:
             bgr = read_image(path)
-        except InputError as exc:
+        except InputError as exc:  # this image alone is left out
             print(f"error: {exc}", file=sys.stderr)
-            return 1
+            failed += 1
+            continue
         if bgr.shape[1] > args.max_width:
             scale = args.max_width / bgr.shape[1]
             bgr = cv2.resize(bgr, (args.max_width, round(bgr.shape[0] * scale)),
                              interpolation=cv2.INTER_AREA)
         images.append((str(path), bgr_to_tensor(bgr)))
+    if not images:
+        print("error: no image could be read", file=sys.stderr)
+        return 1
     sweep = Sweep(levels={k: DEFAULT_LEVELS[k] for k in args.noise})
     rows = run_study(images, sweep.levels, sweep.filters(), seed=args.seed, progress=None)
     summary = best_settings(rows)
@@ -57,4 +66,7 @@ def run(args) -> int:
             print(f"{s['noise']} {s['level']:g}: best is {s['winner']} "
                   f"(Gaussian {s['gaussian_psnr_db']:.2f} dB, median {s['median_psnr_db']:.2f} dB)")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
-    return 0
+    if failed:
+        print(f"{failed} of {len(args.image)} images could not be read (named above)",
+              file=sys.stderr)
+    return 1 if failed else 0

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from lanetorch.checkpoint import CheckpointError, load, load_preset
-from lanetorch.errors import InputError
+from lanetorch.cli import types
+from lanetorch.errors import InputError, describe_error
 
 HELP = "fit thresholds and bird's-eye geometry to labelled frames"
 
@@ -26,12 +29,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "'clear' is none)")
     p.add_argument("--init", required=True, help="starting checkpoint: a preset name or a file")
     p.add_argument("--out", required=True, help="checkpoint JSON to write")
-    p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--frames", type=int, default=None, help="use the first K frames")
-    p.add_argument("--skip", type=int, default=0, help="skip this many frames first")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--lane-width-m", type=float, default=3.6,
-                   help="lane width assumed where labels carry none (real data)")
+    p.add_argument("--steps", type=types.STEPS, default=300)
+    p.add_argument("--frames", type=types.FIT_FRAMES, default=None, help="use the first K frames")
+    p.add_argument("--skip", type=types.SKIP, default=0, help="skip this many frames first")
+    p.add_argument("--seed", type=types.SEED, default=0)
+    p.add_argument("--lane-width-m", type=types.LANE_WIDTH_M, default=3.6,
+                   help="lane width assumed where labels carry none (real data), 1 to 10 m")
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
@@ -42,6 +45,32 @@ def _init_checkpoint(spec: str):
     return load(path) if path.suffix == ".json" or path.exists() else load_preset(spec)
 
 
+def _output_paths(out: Path) -> list[Path]:
+    stem = out.with_suffix("")
+    return [out, Path(f"{stem}.report.json"), Path(f"{stem}.loss.png")]
+
+
+def _save_or_rescue(ckpt, out: Path) -> Path | None:
+    """Save the fitted checkpoint at ``out``; if that fails after all the fitting (the disk
+    filled up, the folder went read-only), save it in the temporary folder instead and say
+    where. Returns the rescue path, None when ``out`` was written."""
+    try:
+        ckpt.save(out)
+        return None
+    except OSError as exc:
+        print(f"error: {describe_error(exc)}", file=sys.stderr)
+        fd, rescue = tempfile.mkstemp(prefix=f"{out.stem}.", suffix=".json")
+        os.close(fd)
+        ckpt.save(rescue)
+        print(f"the fitted checkpoint is saved at {rescue} instead", file=sys.stderr)
+        return Path(rescue)
+
+
+def _usable(frames) -> bool:
+    """Whether any frame carries a label the fit can use (lane pixels or ego lanes)."""
+    return any(bool(f.lane.any()) or f.ego is not None for f in frames)
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -49,13 +78,18 @@ def run(args: argparse.Namespace) -> int:
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
     from training.dataset import load_frames, render_frames
-    from training.fit import FitConfig, fit
+    from training.fit import FitConfig
     from training.report import plot_loss_curves, write_report
 
     # fitting works on many small tensors: one thread avoids synchronisation costs that
     # made loading and fitting several times slower on a busy 2-core machine
     torch.set_num_threads(1)
+    from lanetorch.io.atomic import check_output_file
+
+    out = Path(args.out)
     try:
+        for path in _output_paths(out):  # before the fit, not after it
+            check_output_file(path)
         init = _init_checkpoint(args.init)
         if args.render:
             data = f"synthetic {args.render} seed {args.seed} ({args.conditions or 'clear'})"
@@ -69,18 +103,54 @@ def run(args: argparse.Namespace) -> int:
         else:
             data = Path(args.data)
             if args.format != "synthetic":
-                first = read_labels(data, args.format)[args.skip]
-                h, w = read_image(first.image_path).shape[:2]
+                labelled = read_labels(data, args.format)
+                if args.skip >= len(labelled):
+                    raise InputError(f"{data}: --skip {args.skip} leaves none of the "
+                                     f"{len(labelled)} labelled frames")
+                h, w = read_image(labelled[args.skip].image_path).shape[:2]
                 init = adapt_to_image_size(init, (w, h))
             frames = load_frames(data, args.format, init, args.frames, args.skip,
                                  args.lane_width_m)
+        if not _usable(frames):
+            raise InputError(f"{data}: no frame carries a usable label (every lane mask is "
+                             "empty and no ego lanes are labelled: are the labels empty, or "
+                             "for images of another size?)")
     except (InputError, CheckpointError, ValueError, IndexError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
     cfg = FitConfig(steps=args.steps, seed=args.seed,
                     fit_thresholds=not args.geometry_only, fit_geometry=not args.thresholds_only)
     print(f"fitting {init.name} to {len(frames)} frames of {data} ({args.steps} steps)")
+    try:
+        result = _fit(args, init, frames, data, cfg)
+    except ValueError as exc:  # e.g. "no loss term applies": no usable label after all
+        print(f"error: {data}: cannot fit: {exc}", file=sys.stderr)
+        return 2
+    ckpt = result.checkpoint
+    ckpt.name = args.name or out.stem
+    ckpt.notes = f"fitted from {args.init} on {len(frames)} frames of {data}, {args.steps} steps"
+    rescued = _save_or_rescue(ckpt, out)
+    if rescued is not None:
+        return 1
+    stem = out.with_suffix("")
+    report = {"checkpoint": str(out), "data": str(data),
+              "format": "synthetic" if args.render else args.format,
+              "init": args.init, "frames": [f.source for f in frames],
+              "seconds": round(result.seconds, 2), "config": dataclasses.asdict(cfg),
+              "before": result.before, "after": result.after,
+              "loss": {k: [round(v, 6) for v in vals] for k, vals in result.history.items()}}
+    write_report(f"{stem}.report.json", report)
+    plot_loss_curves(result.history, f"{stem}.loss.png", title=f"fit {ckpt.name}")
+    print(f"wrote {out}, {stem}.report.json, {stem}.loss.png ({result.seconds:.1f} s)")
+    for key in ("thresholds", "camera"):
+        print(f"  {key}: {result.before[key]} -> {result.after[key]}")
+    return 0
+
+
+def _fit(args, init, frames, data, cfg):
+    from training.dataset import load_frames
+    from training.fit import fit
+
     if not args.render and args.format != "synthetic" and cfg.fit_geometry and \
             cfg.fit_thresholds:
         # a new real camera: the start's geometry may be far off, and the pixels that count
@@ -95,20 +165,4 @@ def run(args: argparse.Namespace) -> int:
         result.before = before
     else:
         result = fit(init, frames, cfg)
-    ckpt = result.checkpoint
-    ckpt.name = args.name or out.stem
-    ckpt.notes = f"fitted from {args.init} on {len(frames)} frames of {data}, {args.steps} steps"
-    ckpt.save(out)
-    stem = out.with_suffix("")
-    report = {"checkpoint": str(out), "data": str(data),
-              "format": "synthetic" if args.render else args.format,
-              "init": args.init, "frames": [f.source for f in frames],
-              "seconds": round(result.seconds, 2), "config": dataclasses.asdict(cfg),
-              "before": result.before, "after": result.after,
-              "loss": {k: [round(v, 6) for v in vals] for k, vals in result.history.items()}}
-    write_report(f"{stem}.report.json", report)
-    plot_loss_curves(result.history, f"{stem}.loss.png", title=f"fit {ckpt.name}")
-    print(f"wrote {out}, {stem}.report.json, {stem}.loss.png ({result.seconds:.1f} s)")
-    for key in ("thresholds", "camera"):
-        print(f"  {key}: {result.before[key]} -> {result.after[key]}")
-    return 0
+    return result

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
-from lanetorch.errors import InputError
+from lanetorch.errors import InputError, describe_error
 from lanetorch.io.rosbag import bag_info
 
 HELP = "show the topics, message types, counts, duration and image sizes of ROS bags"
@@ -38,17 +39,46 @@ def format_info(info: dict) -> str:
     return "\n".join(lines)
 
 
+def _bags(args_bags: list[str]) -> tuple[list[str], list[str]]:
+    """The bags the arguments name (a folder of bags: each of them), and the problems."""
+    from lanetorch.io.inputs import collect_inputs, is_ros2_folder
+
+    bags, problems = [], []
+    for arg in args_bags:
+        p = Path(arg)
+        if p.is_dir() and not is_ros2_folder(p):
+            found, trouble = collect_inputs([p])
+            inside = [str(i.path) for i in found if i.kind == "bag"]
+            if inside:
+                bags += inside
+            else:
+                problems.append(f"{p}: no ROS bags in this folder (and it is not a ROS2 bag "
+                                "folder: no metadata.yaml)")
+        else:
+            bags.append(arg)  # bag_info refuses, by name, what is not a bag
+    return bags, problems
+
+
 def run(args) -> int:
-    failed = 0
-    for i, bag in enumerate(args.bags):
+    bags, problems = _bags(args.bags)
+    failed = len(problems)
+    for problem in problems:
+        print(f"error: {problem}", file=sys.stderr)
+    shown = 0
+    for bag in bags:
         try:
             info = bag_info(bag)
         except InputError as exc:
             print(f"error: {exc}", file=sys.stderr)
             failed += 1
             continue
+        except OSError as exc:  # unreadable: this bag alone
+            print(f"error: {bag}: {describe_error(exc)}", file=sys.stderr)
+            failed += 1
+            continue
         if args.json:
             print(json.dumps(info))
         else:
-            print(("\n" if i else "") + format_info(info))
+            print(("\n" if shown else "") + format_info(info))
+        shown += 1
     return 1 if failed else 0

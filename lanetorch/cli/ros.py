@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from lanetorch.cli import types
+
 HELP = ("run the ROS node lane_detection: camera/image_raw in; lane_detection/annotate, "
         "/birdseye and /lanes out")
 
@@ -18,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input-topic", metavar="TOPIC", default=None,
                         help="sensor_msgs/Image topic to subscribe to "
                              "(default: the ~input_topic parameter, else camera/image_raw)")
-    parser.add_argument("--log-every-s", type=float, default=None, metavar="S",
+    parser.add_argument("--log-every-s", type=types.LOG_EVERY_S, default=None, metavar="S",
                         help="seconds between frames/s log lines (default 5)")
     parser.add_argument("--resize", action="store_true", default=None,
                         help="resize frames of another size to the checkpoint's image size "

@@ -11,13 +11,17 @@ from __future__ import annotations
 import argparse
 import sys
 
+from lanetorch.cli import types
+
 HELP = "render labelled synthetic road frames (highway or gem) with conditions"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", choices=("highway", "gem"), default="highway")
-    p.add_argument("--frames", type=int, default=100, help="number of frames (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="random seed: same seed, same bytes")
+    p.add_argument("--frames", type=types.FRAMES, default=100,
+                   help="number of frames (default 100)")
+    p.add_argument("--seed", type=types.SEED, default=0,
+                   help="random seed: same seed, same bytes")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--conditions", default="",
                    help="comma list of name[:strength], e.g. snow,shadow:0.7; names: "
@@ -27,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bag", action="store_true",
                    help="also write camera.bag (ROS1, sensor_msgs/Image bgr8 on "
                         "camera/image_raw)")
-    p.add_argument("--workers", type=int, default=1,
+    p.add_argument("--workers", type=types.WORKERS, default=1,
                    help="processes rendering in parallel (same bytes; 2 on a 2-core machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -46,6 +50,9 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"lanetorch synth: --conditions: {exc}", file=sys.stderr)
         return 2
+    from lanetorch.io.atomic import prepare_output_folder
+
+    prepare_output_folder(args.out)
     try:
         out = write_dataset(args.out, args.scenario, args.frames, args.seed,
                             conditions=conditions, video=args.video, bag=args.bag,

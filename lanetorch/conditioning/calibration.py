@@ -36,6 +36,7 @@ from lanetorch.io.atomic import atomic_write_text
 from lanetorch.io.progress import Progress
 
 FORMAT = "lanetorch-calibration/1"
+MAX_FILE_BYTES = 16 * 2**20
 _SUBPIX_WINDOW_PX = (11, 11)
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
 
@@ -71,30 +72,88 @@ class Calibration:
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
+        """Read and validate a calibration file: :class:`InputError` naming the file and
+        the field for anything a real camera cannot have."""
         path = Path(path)
         try:
-            data = json.loads(path.read_text())
+            if path.is_dir():
+                raise InputError(f"{path}: is a folder, not a calibration file")
+            if path.stat().st_size > MAX_FILE_BYTES:
+                raise InputError(f"{path}: not a calibration file (too large)")
+            text = path.read_bytes().decode("utf-8-sig")
+            data = json.loads(text)
         except OSError as exc:
             raise InputError(f"{path}: cannot read calibration: {exc.strerror}") from exc
-        except json.JSONDecodeError as exc:
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{path}: not a calibration file (not UTF-8 JSON text)") from exc
+        except RecursionError as exc:
+            raise InputError(f"{path}: not a calibration file (JSON nested too deeply)"
+                             ) from exc
+        except ValueError as exc:
             raise InputError(f"{path}: not valid JSON: {exc}") from exc
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise InputError(f"{path}: not a calibration file (expected format {FORMAT!r})")
+        return cls(*_validated(path, data))
+
+
+def _validated(path: Path, data: dict) -> tuple:
+    """The constructor arguments of a calibration file's fields, each checked by range."""
+    def bad(name: str, problem: str) -> InputError:
+        return InputError(f"{path}: field '{name}': {problem}")
+
+    def numbers(name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        value = data.get(name)
+        if value is None:
+            raise bad(name, "is missing")
         try:
-            K = np.asarray(data["camera_matrix"], dtype=np.float64)
-            D = np.asarray(data["dist_coeffs"], dtype=np.float64).ravel()
-            w, h = (int(v) for v in data["image_size"])
-            rms = float(data["rms_px"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(f"{path}: missing or malformed field: {exc}") from exc
-        if K.shape != (3, 3) or D.size not in (4, 5, 8, 12, 14) or not (
-                np.isfinite(K).all() and np.isfinite(D).all()) or w < 1 or h < 1:
-            raise InputError(f"{path}: camera_matrix must be 3x3, dist_coeffs 4/5/8/12/14 "
-                             "finite numbers and image_size positive")
-        return cls(K, D, (w, h), rms, tuple(data.get("pattern", (9, 6))),
-                   list(data.get("images_used", [])),
-                   list(data.get("images_without_board", [])),
-                   list(data.get("images_skipped_size", [])))
+            if not isinstance(value, list):
+                raise TypeError
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise bad(name, "expected a list of numbers") from exc
+        if shape is not None and arr.shape != shape:
+            raise bad(name, f"expected shape {shape}, got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise bad(name, "contains NaN or infinity")
+        return arr
+
+    size = numbers("image_size", (2,))
+    if np.any(size != np.round(size)) or np.any(size < 16) or np.any(size > 8192):
+        raise bad("image_size", f"expected [W, H], integers from 16 to 8192, got "
+                  f"{data['image_size']}")
+    w, h = int(size[0]), int(size[1])
+    K = numbers("camera_matrix", (3, 3))
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    if not (1.0 <= fx <= 100_000.0 and 1.0 <= fy <= 100_000.0):
+        raise bad("camera_matrix", f"focal lengths fx={fx:g}, fy={fy:g} px: expected 1 to "
+                  "100000")
+    if not (-w <= cx <= 2 * w and -h <= cy <= 2 * h):
+        raise bad("camera_matrix", f"principal point ({cx:g}, {cy:g}) px is far outside the "
+                  f"{w}x{h} frame")
+    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1 or \
+            abs(K[0, 1]) > fx:
+        raise bad("camera_matrix", "expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+    D = numbers("dist_coeffs").ravel()
+    if D.size not in (4, 5, 8, 12, 14):
+        raise bad("dist_coeffs", f"expected 4, 5, 8, 12 or 14 numbers, got {D.size}")
+    if np.abs(D).max(initial=0.0) > 1000.0:
+        raise bad("dist_coeffs", "a coefficient is above 1000 in size: not a real lens")
+    rms = data.get("rms_px")
+    if isinstance(rms, bool) or not isinstance(rms, (int, float)) or not \
+            0.0 <= rms < 1e6:
+        raise bad("rms_px", f"expected a non-negative number, got {rms!r}")
+    pattern = data.get("pattern", [9, 6])
+    if not (isinstance(pattern, list) and len(pattern) == 2 and
+            all(isinstance(v, int) and not isinstance(v, bool) and 2 <= v <= 1000
+                for v in pattern)):
+        raise bad("pattern", f"expected [columns, rows] of inner corners, got {pattern!r}")
+    lists = []
+    for name in ("images_used", "images_without_board", "images_skipped_size"):
+        value = data.get(name, [])
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise bad(name, "expected a list of file names")
+        lists.append(list(value))
+    return (K, D, (w, h), float(rms), tuple(pattern), *lists)
 
 
 def find_corners(gray: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | None:

@@ -69,26 +69,40 @@ def read_predictions(path: str | Path) -> list[dict]:
     """Records of a ``lanes.jsonl`` (one JSON object per frame)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        if path.is_dir():
+            raise InputError(f"{path}: is a folder; give the lanes.jsonl inside it")
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise InputError(f"{path}: cannot read predictions: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a lanes.jsonl (not UTF-8 text: {exc.reason} at byte "
+                         f"{exc.start}); give the lanes.jsonl that `lanetorch detect` wrote"
+                         ) from exc
     records = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue
         try:
             rec = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{path}: line {lineno}: not valid JSON: {exc.msg}") from exc
+        except RecursionError as exc:
+            raise InputError(f"{path}: line {lineno}: JSON nested too deeply") from exc
+        except ValueError as exc:
+            raise InputError(f"{path}: line {lineno}: not valid JSON: "
+                             f"{getattr(exc, 'msg', exc)}") from exc
         if not isinstance(rec, dict):
             raise InputError(f"{path}: line {lineno}: expected a JSON object")
+        if rec.get("source") is not None and not isinstance(rec["source"], str):
+            raise InputError(f"{path}: line {lineno}: 'source' must be a path string")
+        frame = rec.get("frame")
+        if frame is not None and (isinstance(frame, bool) or not isinstance(frame, int)):
+            raise InputError(f"{path}: line {lineno}: 'frame' must be an integer")
         for side in ("left", "right"):
             lane = rec.get(side)
             if lane is None:
                 continue
             try:
                 pts = np.asarray(lane["points"], dtype=np.float64).reshape(-1, 2)
-            except (KeyError, TypeError, ValueError) as exc:
+            except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
                 raise InputError(f"{path}: line {lineno}: '{side}' needs 'points' "
                                  "[[x, y], ...]") from exc
             if not np.all(np.isfinite(pts)):
@@ -140,26 +154,49 @@ def _common_suffix(a: tuple[str, ...], b: tuple[str, ...]) -> int:
     return n
 
 
+def _stream_source(source: str) -> bool:
+    """A record from a video or a bag: its frame is named by its number, not a file."""
+    from lanetorch.io.inputs import VIDEO_EXTENSIONS
+
+    head = source.split(" message ")[0]
+    return Path(head).suffix.lower() in VIDEO_EXTENSIONS | {".bag"} or " message " in source
+
+
 def pair_records(records: list[dict], frames: list[LabelledFrame],
                  pred_path: str | Path = "<predictions>") -> list[dict | None]:
-    """The record of each labelled frame (``None`` when it has none).
+    """The record of each labelled frame (``None`` when it has none), by frame name.
 
-    Records are matched by ``source``: the record whose path shares the longest tail of
-    folder/file names with the frame's image (at least the file name; extensions may
-    differ, as when a video was re-encoded). When no source matches any frame and the
-    counts agree, records are taken in frame order.
+    A record from an image names it in ``source``: it pairs with the labelled frame whose
+    image shares the longest tail of folder/file names with it (at least the file name;
+    extensions may differ, as when frames were re-encoded). A record from a video or a bag
+    names its frame by number (``frame``): it pairs with the labelled image of that number
+    (``000042.png``; one video or bag per ``lanes.jsonl``). Records are never paired by
+    their order: when no record names any labelled frame, :class:`InputError`.
     """
     def key(p: str | Path) -> tuple[str, ...]:
         parts = Path(p).parts
         return (*parts[:-1], Path(parts[-1]).stem) if parts else ()
 
+    if not frames:
+        raise InputError(f"{pred_path}: there are no labelled frames to pair predictions with")
     by_name: dict[str, list[int]] = {}
+    by_number: dict[int, int] = {}
+    streams = set()
     rec_keys = []
     for i, rec in enumerate(records):
-        k = key(rec["source"]) if isinstance(rec.get("source"), str) and rec["source"] else ()
+        source = rec.get("source") if isinstance(rec.get("source"), str) else ""
+        if source and _stream_source(source):
+            streams.add(source.split(" message ")[0])
+            if isinstance(rec.get("frame"), int):
+                by_number.setdefault(rec["frame"], i)
+            rec_keys.append(())
+            continue
+        k = key(source) if source else ()
         rec_keys.append(k)
         if k:
             by_name.setdefault(k[-1], []).append(i)
+    if len(streams) > 1:
+        by_number = {}  # several videos' frame numbers say nothing about which frame
     paired: list[dict | None] = []
     hits = 0
     for fr in frames:
@@ -169,14 +206,19 @@ def pair_records(records: list[dict], frames: list[LabelledFrame],
             best = max(cands, key=lambda i: _common_suffix(rec_keys[i], fk))
             paired.append(records[best])
             hits += 1
+        elif fk and fk[-1].isdigit() and int(fk[-1]) in by_number:
+            paired.append(records[by_number[int(fk[-1])]])
+            hits += 1
         else:
             paired.append(None)
     if hits == 0:
-        if len(records) != len(frames):
-            raise InputError(f"{pred_path}: no record's 'source' names a labelled image and "
-                             f"the counts differ ({len(records)} records, {len(frames)} "
-                             "labelled frames), so predictions cannot be paired")
-        return list(records)
+        example = next((r.get("source") for r in records if r.get("source")), None)
+        said = f"records name e.g. {example!r}" if example else "records name no source"
+        extra = " (frame numbers of several videos or bags cannot be told apart)" \
+            if len(streams) > 1 else ""
+        raise InputError(f"{pred_path}: no prediction record names any labelled frame "
+                         f"({said}; labelled frames are e.g. {str(frames[0].image_path)!r})"
+                         f"{extra}, so predictions cannot be paired with labels")
     return paired
 
 

@@ -174,8 +174,10 @@ class _SlotTracker:
             self.conn.send(msg)
 
     def failed(self, exc: BaseException) -> None:
+        from lanetorch.errors import describe_error
+
         with contextlib.suppress(Exception):
-            self.send(("error", f"{type(exc).__name__}: {exc}"))
+            self.send(("error", describe_error(exc)))
 
     def start(self, slot: int) -> None:
         with self._lock:

@@ -3,18 +3,35 @@ the conversions to and from the library's (B, 3, H, W) float RGB tensors."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-import numpy as np
-import torch
+# Decoders' limits, read by OpenCV at its first decode: an image of more pixels than a
+# real camera's (a decompression bomb) is refused instead of filling memory.
+os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(2**27))  # 134 Mpx
 
-from lanetorch.errors import InputError
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
-IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm"}
-VIDEO_EXTENSIONS = {".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm"}
+from lanetorch.errors import InputError  # noqa: E402
+from lanetorch.io.inputs import IMAGE_EXTENSIONS, VIDEO_EXTENSIONS  # noqa: E402, F401
+
+# a video whose container announces more frames than it yields by more than this share
+# (and one frame) is reported as cut short
+VIDEO_SHORTFALL = 0.01
+MIN_FPS, MAX_FPS, FALLBACK_FPS = 0.1, 1000.0, 10.0
+
+
+class InputWarning(UserWarning):
+    """A usable input with a flaw the user should hear of (corrupt JPEG data, a video
+    shorter than its container says); the message names the file."""
 
 
 @dataclass
@@ -57,17 +74,78 @@ def check_frame(bgr: np.ndarray | None, source: str) -> np.ndarray:
     return bgr
 
 
+@contextlib.contextmanager
+def native_messages() -> Iterator[dict]:
+    """Catch what C libraries (libjpeg, libpng) print on file descriptor 2 while the block
+    runs; ``["text"]`` holds it afterwards. Where stderr has no descriptor (a test's
+    capture, a GUI), nothing is caught."""
+    caught = {"text": ""}
+    try:
+        fd = sys.stderr.fileno()
+        sys.stderr.flush()
+        saved = os.dup(fd)
+    except (AttributeError, ValueError, OSError):
+        yield caught
+        return
+    try:
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), fd)
+            try:
+                yield caught
+            finally:
+                os.dup2(saved, fd)
+                tmp.seek(0)
+                caught["text"] = " ".join(tmp.read(2000).decode("utf-8", "replace").split())
+    finally:
+        os.close(saved)
+
+
+def _jpeg_problem(data: bytes) -> str | None:
+    """Why JPEG bytes cannot be a whole picture (None if they can)."""
+    if data[:2] != b"\xff\xd8":
+        return None
+    if not data.rstrip(b"\x00\r\n ").endswith(b"\xff\xd9"):
+        return "truncated JPEG (the file ends before its end-of-image marker)"
+    return None
+
+
 def read_image(path: str | Path) -> np.ndarray:
-    """Read an image file as BGR uint8; :class:`InputError` if unreadable."""
+    """Read an image file as BGR uint8; :class:`InputError` if unreadable, truncated or
+    empty. Decoder complaints about a picture that still decodes (corrupt JPEG data) come
+    as an :class:`InputWarning` naming the file."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    bgr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    if not data:
+        raise InputError(f"{path}: empty file")
+    problem = _jpeg_problem(data)
+    if problem:
+        raise InputError(f"{path}: {problem}")
+    with native_messages() as caught:
+        try:
+            bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error as exc:  # e.g. more pixels than OPENCV_IO_MAX_IMAGE_PIXELS
+            bgr = None
+            caught["error"] = " ".join(str(exc).split())[-200:]
+    detail = caught.get("error") or caught["text"]
     if bgr is None:
-        raise InputError(f"{path}: not a readable image (corrupt or unknown format)")
+        raise InputError(f"{path}: not a readable image (corrupt or unknown format"
+                         + (f"; the decoder says: {detail}" if detail else "") + ")")
+    if caught["text"]:
+        warnings.warn(f"{path}: the decoder reports damaged data ({caught['text']}); using "
+                      "what it decoded", InputWarning, stacklevel=2)
     if bgr.dtype == np.uint16:
         bgr = (bgr >> 8).astype(np.uint8)
     return check_frame(bgr, str(path))
+
+
+def clamp_fps(fps: float, fallback: float = FALLBACK_FPS) -> float:
+    """A container's frame rate, or ``fallback`` where it is missing or absurd (0, 90000)."""
+    return float(fps) if MIN_FPS <= fps <= MAX_FPS else fallback
 
 
 def video_info(path: str | Path) -> tuple[int | None, float]:
@@ -78,54 +156,60 @@ def video_info(path: str | Path) -> tuple[int | None, float]:
         fps = cap.get(cv2.CAP_PROP_FPS) or 0.0
     finally:
         cap.release()
-    return (n if n > 0 else None), (fps if fps > 0 else 10.0)
+    return (n if n > 0 else None), clamp_fps(fps)
+
+
+class VideoFrames:
+    """The frames of a video file as :class:`Frame`, stamps from the container's position.
+
+    :class:`InputError` if the file does not open or yields no frame. After iterating,
+    ``frames_read`` and ``frames_announced`` (the container's count, None if unknown) tell
+    whether the video was cut short (:meth:`shortfall`).
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"{self.path}: no such file")
+        self.frames_announced, self.fps = video_info(self.path)
+        self.frames_read = 0
+
+    def __len__(self) -> int:
+        return self.frames_announced or 0
+
+    def __iter__(self) -> Iterator[Frame]:
+        path = self.path
+        cap = cv2.VideoCapture(str(path))
+        if not cap.isOpened():
+            cap.release()
+            raise InputError(f"{path}: cannot open video (corrupt, truncated or an "
+                             "unsupported codec)")
+        try:
+            i = 0
+            while True:
+                ok, bgr = cap.read()
+                if not ok:
+                    break
+                stamp = cap.get(cv2.CAP_PROP_POS_MSEC)
+                yield Frame(check_frame(bgr, f"{path} frame {i}"), str(path), f"{i:06d}",
+                            int(stamp * 1e6) if stamp >= 0 else None)
+                i += 1
+                self.frames_read = i
+            if i == 0:
+                raise InputError(f"{path}: video has no readable frames")
+        finally:
+            cap.release()
+
+    def shortfall(self) -> str | None:
+        """Why the video looks cut short, or None."""
+        n = self.frames_announced
+        if n and self.frames_read < n - max(1, VIDEO_SHORTFALL * n):
+            return (f"{self.path}: the video ends after {self.frames_read} of the {n} frames "
+                    "its container announces (truncated or corrupt); the frames read were "
+                    "processed")
+        return None
 
 
 def iter_video(path: str | Path) -> Iterator[Frame]:
     """Frames of a video file; stamps from the container's position in ms."""
-    path = Path(path)
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise InputError(f"{path}: cannot open video (corrupt or unsupported codec)")
-    try:
-        i = 0
-        while True:
-            ok, bgr = cap.read()
-            if not ok:
-                break
-            stamp = cap.get(cv2.CAP_PROP_POS_MSEC)
-            yield Frame(check_frame(bgr, f"{path} frame {i}"), str(path), f"{i:06d}",
-                        int(stamp * 1e6) if stamp >= 0 else None)
-            i += 1
-        if i == 0:
-            raise InputError(f"{path}: video has no readable frames")
-    finally:
-        cap.release()
-
-
-def list_inputs(inputs: list[str | Path]) -> list[tuple[str, Path]]:
-    """Classify inputs as ("image" | "video" | "bag", path); folders expand to their images."""
-    out: list[tuple[str, Path]] = []
-    for raw in inputs:
-        p = Path(raw)
-        if p.is_dir():
-            if (p / "metadata.yaml").is_file():
-                out.append(("bag", p))  # a ROS2 bag folder
-                continue
-            images = sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_EXTENSIONS)
-            if not images:
-                kinds = ", ".join(sorted(IMAGE_EXTENSIONS))
-                raise InputError(f"{p}: folder has no images ({kinds})")
-            out.extend(("image", q) for q in images)
-        elif not p.exists():
-            raise InputError(f"{p}: no such file or folder")
-        elif p.suffix.lower() in IMAGE_EXTENSIONS:
-            out.append(("image", p))
-        elif p.suffix.lower() in VIDEO_EXTENSIONS:
-            out.append(("video", p))
-        elif p.suffix.lower() in {".bag", ".mcap", ".db3"}:
-            out.append(("bag", p))
-        else:
-            raise InputError(f"{p}: unknown input type (expected an image, a folder of images, "
-                             "a video or a bag)")
-    return out
+    return iter(VideoFrames(path))

@@ -41,6 +41,19 @@ class LabelledFrame:
     image_size: tuple[int, int] | None = None
 
 
+def read_text(path: Path, what: str) -> str:
+    """A label file's text; :class:`InputError` naming it if unreadable or not UTF-8."""
+    try:
+        if path.is_dir():
+            raise InputError(f"{path}: is a folder, expected a {what}")
+        return path.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read {what}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a {what} (not UTF-8 text: {exc.reason} at byte "
+                         f"{exc.start})") from exc
+
+
 def _bottom_up(points: np.ndarray) -> np.ndarray:
     order = np.argsort(-points[:, 1], kind="stable")
     return points[order]
@@ -49,10 +62,7 @@ def _bottom_up(points: np.ndarray) -> np.ndarray:
 def read_culane_lines(path: str | Path) -> list[np.ndarray]:
     """Read a CULane ``.lines.txt``: one lane per line of ``x y`` pairs -> list of (N, 2)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read CULane label: {exc.strerror}") from exc
+    text = read_text(path, "CULane label")
     lanes = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
@@ -197,18 +207,20 @@ def _read_tusimple_masks(root: Path) -> list[LabelledFrame]:
 
 
 def _json_lines(path: Path) -> list[tuple[int, dict]]:
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read: {exc.strerror}") from exc
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    text = read_text(path, "JSON lines label file")
     out = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue
         try:
             obj = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{path}: line {lineno}: not valid JSON: {exc.msg}") from exc
+        except RecursionError as exc:
+            raise InputError(f"{path}: line {lineno}: JSON nested too deeply") from exc
+        except ValueError as exc:
+            raise InputError(f"{path}: line {lineno}: not valid JSON: "
+                             f"{getattr(exc, 'msg', exc)}") from exc
         if not isinstance(obj, dict):
             raise InputError(f"{path}: line {lineno}: expected a JSON object")
         out.append((lineno, obj))
@@ -227,7 +239,7 @@ def _read_tusimple_json(root: Path) -> list[LabelledFrame]:
                 h_samples = np.asarray(obj["h_samples"], dtype=np.float64)
                 raw_file = str(obj["raw_file"])
                 lanes_x = [np.asarray(x, dtype=np.float64) for x in obj["lanes"]]
-            except (KeyError, TypeError, ValueError) as exc:
+            except (KeyError, TypeError, ValueError, OverflowError) as exc:
                 raise InputError(f"{f}: line {lineno}: expected lanes, h_samples and "
                                  f"raw_file ({exc})") from exc
             lanes = []
@@ -255,14 +267,19 @@ def _read_synthetic(root: Path) -> list[LabelledFrame]:
             lanes, roles = [], []
             for lane in entries:
                 pts = np.asarray(lane["points_px"], dtype=np.float64).reshape(-1, 2)
+                if not np.isfinite(pts).all():
+                    raise ValueError("points_px contain NaN or infinity")
                 if len(pts) >= 2:
                     lanes.append(_bottom_up(pts))
                     roles.append(lane.get("role", "other"))
-        except (KeyError, TypeError, ValueError) as exc:
+            size = obj.get("image_size")
+            size = tuple(int(v) for v in size) if size else _image_size(image)
+            if size is not None and (len(size) != 2 or min(size) < 1):
+                raise ValueError(f"image_size {obj.get('image_size')!r} is not [W, H]")
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError,
+                OverflowError) as exc:
             raise InputError(f"{path}: line {lineno}: expected image and lanes with "
                              f"points_px ({exc})") from exc
-        size = obj.get("image_size")
-        size = tuple(int(v) for v in size) if size else _image_size(image)
         left = roles.index("ego_left") if "ego_left" in roles else None
         right = roles.index("ego_right") if "ego_right" in roles else None
         frames.append(LabelledFrame(image, lanes, left, right, size))

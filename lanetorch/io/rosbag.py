@@ -17,13 +17,14 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from struct import error as struct_error
 
 import cv2
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from lanetorch.errors import InputError
-from lanetorch.io.atomic import atomic_path
+from lanetorch.io.atomic import atomic_path, process_tag
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -101,16 +102,29 @@ def _norm_topic(topic: str) -> str:
     return topic.strip("/")
 
 
+def _is_ros1(path: Path) -> bool:
+    return path.suffix.lower() == ".bag"
+
+
 def _bag_path(path: str | Path) -> Path:
-    """The path AnyReader wants: a ROS2 bag is its folder, even if given its .db3/.mcap file."""
+    """The path AnyReader wants: a ROS2 bag is its folder, even if given its .db3/.mcap file.
+    Anything that is not a bag is refused here, by name."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such bag file or folder")
-    if path.is_file() and path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml"
-                                                                ).exists():
-        return path.parent
-    if path.is_dir() and not (path / "metadata.yaml").exists():
-        raise InputError(f"{path}: not a ROS2 bag folder (no metadata.yaml)")
+    if path.is_dir():
+        if not (path / "metadata.yaml").exists():
+            raise InputError(f"{path}: not a ROS2 bag folder (no metadata.yaml)")
+        return path
+    if path.suffix.lower() in (".db3", ".mcap"):
+        if (path.parent / "metadata.yaml").exists():
+            return path.parent
+        raise InputError(f"{path}: a ROS2 bag file without the metadata.yaml beside it")
+    if not _is_ros1(path):
+        raise InputError(f"{path}: not a ROS bag (expected a ROS1 .bag file or a ROS2 bag "
+                         "folder)")
+    if not path.is_file():
+        raise InputError(f"{path}: not a regular file")
     return path
 
 
@@ -133,7 +147,7 @@ def _bag_typestore(connections):
 
 
 def _default_typestore(path: Path):
-    return _typestore("ros1" if path.suffix == ".bag" else "ros2")
+    return _typestore("ros1" if _is_ros1(path) else "ros2")
 
 
 class _Ros1Reader:
@@ -162,11 +176,21 @@ class _Ros1Reader:
         return getattr(self._reader, name)
 
 
+def _reader_problem(exc: BaseException) -> str:
+    """What the bag library said, in words where it said nothing (a bare assertion)."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, (AssertionError, IndexError, KeyError, struct_error)) or not text:
+        detail = f": {text}" if text else ""
+        return (f"damaged data where a record was expected ({type(exc).__name__}{detail} in "
+                "the bag reader)")
+    return f"{type(exc).__name__}: {text[:300]}"
+
+
 @contextlib.contextmanager
 def _open_reader(path: Path) -> Iterator:
     """A bag reader (AnyReader's interface) that turns every library error into an
     InputError naming the file."""
-    if path.suffix == ".bag":
+    if _is_ros1(path):
         reader = _Ros1Reader(path)
     else:
         from rosbags.highlevel import AnyReader
@@ -176,7 +200,7 @@ def _open_reader(path: Path) -> Iterator:
         reader.open()
     except Exception as exc:
         raise InputError(f"{path}: cannot read bag, it looks truncated or corrupt "
-                         f"({type(exc).__name__}: {exc})") from exc
+                         f"({_reader_problem(exc)})") from exc
     try:
         yield reader
     finally:
@@ -298,7 +322,7 @@ class BagImages:
                     msg = reader.deserialize(raw, conn.msgtype)
                 except Exception as exc:
                     raise InputError(f"{where}: cannot read, the bag looks truncated or corrupt "
-                                     f"({type(exc).__name__}: {exc})") from exc
+                                     f"({_reader_problem(exc)})") from exc
                 if conn.msgtype == COMPRESSED_TYPE:
                     bgr = compressed_to_bgr(msg, where)
                 else:
@@ -339,7 +363,7 @@ def bag_info(path: str | Path) -> dict:
             topics.append(entry)
         count = reader.message_count
         start, end = (reader.start_time, reader.end_time) if count else (0, 0)
-    storage = "ros1" if path.suffix == ".bag" else (
+    storage = "ros1" if _is_ros1(path) else (
         "ros2-mcap" if any(path.glob("*.mcap")) else "ros2-sqlite3")
     return {"path": str(path), "format": storage, "messages": count,
             "start_ns": start, "end_ns": end, "duration_s": (end - start) / 1e9,
@@ -352,7 +376,8 @@ def _first_image_info(reader, path: Path, conns, topic: str) -> dict:
         conn, _, raw = next(reader.messages(connections=conns))
         msg = reader.deserialize(raw, conn.msgtype)
     except Exception as exc:
-        raise InputError(f"{where}: cannot read ({type(exc).__name__}: {exc})") from exc
+        raise InputError(f"{where}: cannot read, the bag looks truncated or corrupt "
+                         f"({_reader_problem(exc)})") from exc
     if conn.msgtype == COMPRESSED_TYPE:
         bgr = compressed_to_bgr(msg, where)
         return {"width": bgr.shape[1], "height": bgr.shape[0], "encoding": msg.format}
@@ -400,12 +425,12 @@ class ImageBagWriter:
 
     def __init__(self, path: str | Path, fmt: str | None = None, storage: str = "sqlite3"):
         self.path = Path(path)
-        self.fmt = fmt or ("ros1" if self.path.suffix == ".bag" else "ros2")
+        self.fmt = fmt or ("ros1" if _is_ros1(self.path) else "ros2")
         if self.fmt not in ("ros1", "ros2"):
             raise ValueError(f"bag format must be 'ros1' or 'ros2', not {self.fmt!r}")
-        if self.fmt == "ros1" and self.path.suffix != ".bag":
+        if self.fmt == "ros1" and not _is_ros1(self.path):
             raise ValueError(f"{self.path}: a ROS1 bag's name must end in .bag")
-        if self.fmt == "ros2" and self.path.suffix == ".bag":
+        if self.fmt == "ros2" and _is_ros1(self.path):
             raise ValueError(f"{self.path}: a ROS2 bag is a folder; do not name it .bag")
         if storage not in ("sqlite3", "mcap"):
             raise ValueError(f"ROS2 storage must be 'sqlite3' or 'mcap', not {storage!r}")
@@ -460,8 +485,8 @@ class ImageBagWriter:
         # A ROS2 bag is a folder whose files are named after it: build it as TMP/<name>, then
         # move it into place.
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp_dir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                        dir=self.path.parent))
+        tmp_dir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.{process_tag()}.",
+                                        suffix=".tmp", dir=self.path.parent))
         try:
             inner = tmp_dir / self.path.name
             yield inner

@@ -1,18 +1,47 @@
-"""Video out, written under a temporary name and renamed when complete."""
+"""Video out, written under a temporary name, read back, and renamed when complete."""
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from lanetorch.errors import OutputError
 from lanetorch.io.atomic import atomic_path
+
+
+def check_video_file(path: str | Path, frames: int, target: str | Path | None = None) -> None:
+    """Raise :class:`OutputError` unless the video at ``path`` opens, announces ``frames``
+    frames and its last frame decodes. OpenCV's writer never reports a failed write (a
+    full disk leaves a file without its index), so this is how a failure is noticed."""
+    name = target or path
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            raise OutputError(errno.EIO, f"the video written ({frames} frames) cannot be "
+                              "read back: was the disk full?", str(name))
+        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        if count != frames:
+            raise OutputError(errno.EIO, f"the video written holds {count} of the {frames} "
+                              "frames: was the disk full?", str(name))
+        cap.set(cv2.CAP_PROP_POS_FRAMES, max(frames - 1, 0))
+        if not cap.read()[0]:
+            raise OutputError(errno.EIO, "the last frame of the video written does not "
+                              "decode: was the disk full?", str(name))
+    finally:
+        cap.release()
 
 
 class VideoWriter:
     """Atomic mp4 writer for BGR uint8 frames; the size is taken from the first frame.
+
+    On leaving the ``with`` block the file is read back (:func:`check_video_file`) before
+    it is renamed into place; a video that does not read back is removed and raises
+    :class:`~lanetorch.errors.OutputError`.
 
     Example:
         >>> with VideoWriter("out/annotated.mp4", fps=10) as vw:  # doctest: +SKIP
@@ -37,7 +66,8 @@ class VideoWriter:
             self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*self.fourcc),
                                            self.fps, self._size)
             if not self._writer.isOpened():
-                raise OSError(f"{self.path}: cannot open a video writer")
+                raise OutputError(errno.EIO, f"cannot open a video writer ({self.fourcc}, "
+                                  f"{w}x{h}, {self.fps:g} frames/s)", str(self.path))
         elif (w, h) != self._size:
             frame_bgr = cv2.resize(frame_bgr, self._size, interpolation=cv2.INTER_AREA)
         self._writer.write(np.ascontiguousarray(frame_bgr))
@@ -50,4 +80,10 @@ class VideoWriter:
             # nothing was written: drop the temporary file instead of renaming it
             self._stack.__exit__(OSError, OSError("no frames"), None)
             return False
+        if exc_type is None:
+            try:
+                check_video_file(self._tmp, self.count, self.path)
+            except BaseException:
+                self._stack.__exit__(*sys.exc_info())
+                raise
         return self._stack.__exit__(exc_type, exc, tb)
