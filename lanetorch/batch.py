@@ -397,6 +397,9 @@ def _run_processes(jobs, workers, on_result) -> list[BagResult]:
     pool: list[_Worker] = []
     try:
         while todo or any(w.job is not None for w in pool):
+            for w in [w for w in pool if w.job is None and not w.proc.is_alive()]:
+                w.conn.close()  # died between bags (killed): nothing of ours is lost
+                pool.remove(w)
             while todo and (len(pool) < workers or any(w.job is None for w in pool)):
                 idle = next((w for w in pool if w.job is None), None)
                 if idle is None:
@@ -441,12 +444,15 @@ def _run_processes(jobs, workers, on_result) -> list[BagResult]:
 def _clean_after_death(job: BagJob, created: bool) -> None:
     """What a dead worker could not clean up itself: its temporaries, and its folder if
     it made it and it is empty."""
-    for _ in range(20):  # the worker's writer process removes its files on its own
+    quiet = 0
+    for _ in range(50):  # the worker's writer process removes its own files: wait for it
         remove_stale_temporaries(job.out_dir)
         try:
-            if not any(".tmp" in p.name for p in job.out_dir.iterdir()):
-                break
+            busy = any(".tmp" in p.name for p in job.out_dir.iterdir())
         except OSError:
+            break
+        quiet = 0 if busy else quiet + 1
+        if quiet >= 2:
             break
         time.sleep(0.1)
     if created:

@@ -77,7 +77,7 @@ def bounds(min: float | None = None, max: float | None = None, *,
     """
     spec = {"min": min, "max": max, "min_exclusive": min_exclusive, "odd": odd,
             "choices": choices, "range": range, "increasing": increasing}
-    return {"bounds": {k: v for k, v in spec.items() if v not in (None, False)}}
+    return {"bounds": {k: v for k, v in spec.items() if v is not None and v is not False}}
 
 
 def _band(low: float, high: float, enabled: bool = True, scale: tuple = (0.0, 255.0)):

@@ -39,7 +39,12 @@ import cv2
 from lanetorch.batch import DONE_MARKER, BagResult, file_signature, same_input
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError, OutputError, describe_error
-from lanetorch.io.atomic import atomic_path, atomic_write_text, remove_stale_temporaries
+from lanetorch.io.atomic import (
+    AtomicGroup,
+    atomic_path,
+    atomic_write_text,
+    remove_stale_temporaries,
+)
 from lanetorch.io.frames import Frame, InputWarning, VideoFrames, read_image
 from lanetorch.io.progress import Progress
 from lanetorch.io.video import VideoWriter
@@ -154,12 +159,15 @@ def process_video(det, video: Path, out_dir: Path, opts: FrameOptions,
         fps = opts.fps or reader.fps
         det.reset()
         frames = detected = 0
-        with VideoWriter(out_dir / "annotated.mp4", fps) as ann, \
-                VideoWriter(out_dir / "birdseye.mp4", fps) as bev, \
-                atomic_path(out_dir / "lanes.jsonl") as tmp_lanes, \
-                open(tmp_lanes, "w") as lanes, \
-                Progress(len(reader) or None, f"detect {video.name}",
-                         enabled=show_progress) as bar:
+        # the three files appear together (the videos read back first) or not at all
+        with contextlib.ExitStack() as stack:
+            group = stack.enter_context(AtomicGroup())
+            stack.push(group.commit_on_success)
+            ann = stack.enter_context(VideoWriter(out_dir / "annotated.mp4", fps, group=group))
+            bev = stack.enter_context(VideoWriter(out_dir / "birdseye.mp4", fps, group=group))
+            lanes = stack.enter_context(open(group.path(out_dir / "lanes.jsonl"), "w"))
+            bar = stack.enter_context(Progress(len(reader) or None, f"detect {video.name}",
+                                               enabled=show_progress))
             for batch in _batches(reader, opts.batch_size):
                 results = det.process([f.bgr for f in batch],
                                       [f"{video} frame {f.name}" for f in batch])
@@ -385,11 +393,14 @@ def process_sequence(det, images: list[tuple[Path, str]], out: Path, opts: Frame
         _prepare_folder(out, cleaned)
         _drop_marker(out)
         det.reset()
-        with VideoWriter(out / "annotated.mp4", fps) as ann, \
-                VideoWriter(out / "birdseye.mp4", fps) as bev, \
-                atomic_path(out / "lanes.jsonl") as tmp_lanes, \
-                open(tmp_lanes, "w") as lanes, \
-                Progress(len(images), "detect sequence", enabled=show_progress) as bar:
+        with contextlib.ExitStack() as stack:
+            group = stack.enter_context(AtomicGroup())
+            stack.push(group.commit_on_success)
+            ann = stack.enter_context(VideoWriter(out / "annotated.mp4", fps, group=group))
+            bev = stack.enter_context(VideoWriter(out / "birdseye.mp4", fps, group=group))
+            lanes = stack.enter_context(open(group.path(out / "lanes.jsonl"), "w"))
+            bar = stack.enter_context(Progress(len(images), "detect sequence",
+                                               enabled=show_progress))
             for batch in _batches(readable(), opts.batch_size):
                 results = det.process([f.bgr for f in batch], [f.source for f in batch])
                 for f, r in zip(batch, results, strict=True):

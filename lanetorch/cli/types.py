@@ -42,7 +42,7 @@ def float_range(low: float, high: float, what: str = "a number",
         except (ValueError, TypeError):
             raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
         if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"expected a finite {what}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {what} (a finite number), got {text!r}")
         too_low = value < low if low_inclusive else value <= low
         if too_low or value > high:
             opening = "from" if low_inclusive else "above"

@@ -133,6 +133,71 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
             tmp.unlink()
 
 
+class AtomicGroup:
+    """Several outputs that appear together or not at all: :meth:`path` hands out a
+    temporary beside each target; :meth:`commit` renames them all; leaving the ``with``
+    block without a commit (an error, a failed check) removes them all.
+
+    Example:
+        >>> with AtomicGroup() as group:  # doctest: +SKIP
+        ...     group.path("out/a.mp4").write_bytes(a)
+        ...     group.path("out/lanes.jsonl").write_text(lines)
+        ...     group.commit()
+    """
+
+    def __init__(self, make_folders: bool = True) -> None:
+        self._items: list[tuple[Path, Path]] = []
+        self.committed = False
+        # False: a missing folder is an error, not made again (a writer process whose
+        # caller died and removed it must not bring it back)
+        self.make_folders = make_folders
+
+    def path(self, target: str | Path, suffix: str | None = None) -> Path:
+        target = Path(target)
+        if self.make_folders:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        if target.is_dir():
+            raise IsADirectoryError(21, "is a folder, cannot write a file there", str(target))
+        prefix, tmp_suffix = temporary_name(target, suffix)
+        fd, tmp_name = tempfile.mkstemp(prefix=prefix, suffix=tmp_suffix, dir=target.parent)
+        os.close(fd)
+        tmp = Path(tmp_name)
+        self._items.append((tmp, target))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        return tmp
+
+    def discard(self, tmp: Path) -> None:
+        """Leave one output out (removed now, never renamed)."""
+        self._items = [(t, target) for t, target in self._items if t != tmp]
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+    def commit(self) -> None:
+        for tmp, target in self._items:
+            os.replace(tmp, target)
+        self.committed = True
+
+    def commit_on_success(self, exc_type, exc, tb) -> bool:
+        """For ``ExitStack.push``, after the writers' own exits: commit unless something,
+        a writer's final check included, raised."""
+        if exc_type is None:
+            self.commit()
+        return False
+
+    def __enter__(self) -> AtomicGroup:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for tmp, _ in self._items:
+            with contextlib.suppress(FileNotFoundError):
+                if tmp.is_dir():
+                    shutil.rmtree(tmp)
+                else:
+                    tmp.unlink()
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lanetorch.io.atomic import atomic_path
+from lanetorch.io.atomic import AtomicGroup
 
 ANNOTATE_TOPIC = "lane_detection/annotate"
 BIRDSEYE_TOPIC = "lane_detection/birdseye"
@@ -77,14 +77,18 @@ class _Files:
         out = self.out_dir
         self._stack = contextlib.ExitStack()
         try:
+            # the four files appear together, once each has closed (and the videos read
+            # back), or not at all
+            group = self._stack.enter_context(AtomicGroup(make_folders=False))
+            self._stack.push(group.commit_on_success)
             self._annotated = self._stack.enter_context(
-                VideoWriter(out / "annotated.mp4", self.fps))
-            self._birdseye = self._stack.enter_context(VideoWriter(out / "birdseye.mp4",
-                                                                   self.fps))
-            jsonl = self._stack.enter_context(atomic_path(out / "lanes.jsonl"))
-            self._lines = self._stack.enter_context(open(jsonl, "w"))
+                VideoWriter(out / "annotated.mp4", self.fps, group=group))
+            self._birdseye = self._stack.enter_context(
+                VideoWriter(out / "birdseye.mp4", self.fps, group=group))
+            self._lines = self._stack.enter_context(open(group.path(out / "lanes.jsonl"),
+                                                         "w"))
             self._bag = self._stack.enter_context(ImageBagWriter(out / "annotated.bag",
-                                                                 fmt="ros1"))
+                                                                 fmt="ros1", group=group))
         except BaseException:
             self._stack.close()
             raise

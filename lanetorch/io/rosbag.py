@@ -24,7 +24,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from lanetorch.errors import InputError
-from lanetorch.io.atomic import atomic_path, process_tag
+from lanetorch.io.atomic import AtomicGroup, atomic_path, process_tag
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -423,8 +423,10 @@ class ImageBagWriter:
         ...     w.write("lane_detection/annotate", bgr, stamp_ns, "camera")
     """
 
-    def __init__(self, path: str | Path, fmt: str | None = None, storage: str = "sqlite3"):
+    def __init__(self, path: str | Path, fmt: str | None = None, storage: str = "sqlite3",
+                 group: AtomicGroup | None = None):
         self.path = Path(path)
+        self.group = group  # ROS1: the rename is the group's (all outputs or none)
         self.fmt = fmt or ("ros1" if _is_ros1(self.path) else "ros2")
         if self.fmt not in ("ros1", "ros2"):
             raise ValueError(f"bag format must be 'ros1' or 'ros2', not {self.fmt!r}")
@@ -478,6 +480,11 @@ class ImageBagWriter:
     @contextlib.contextmanager
     def _temp_target(self) -> Iterator[Path]:
         if self.fmt == "ros1":
+            if self.group is not None:
+                tmp = self.group.path(self.path)
+                tmp.unlink()  # rosbags' writer refuses to overwrite the placeholder
+                yield tmp
+                return
             with atomic_path(self.path) as tmp:
                 tmp.unlink()  # rosbags' writer refuses to overwrite the placeholder
                 yield tmp

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from lanetorch.errors import OutputError
-from lanetorch.io.atomic import atomic_path
+from lanetorch.io.atomic import AtomicGroup, atomic_path
 
 
 def check_video_file(path: str | Path, frames: int, target: str | Path | None = None) -> None:
@@ -41,22 +41,28 @@ class VideoWriter:
 
     On leaving the ``with`` block the file is read back (:func:`check_video_file`) before
     it is renamed into place; a video that does not read back is removed and raises
-    :class:`~lanetorch.errors.OutputError`.
+    :class:`~lanetorch.errors.OutputError`. With ``group`` the rename is the group's
+    (:class:`~lanetorch.io.atomic.AtomicGroup`: all outputs of an input, or none).
 
     Example:
         >>> with VideoWriter("out/annotated.mp4", fps=10) as vw:  # doctest: +SKIP
         ...     vw.write(frame_bgr)
     """
 
-    def __init__(self, path: str | Path, fps: float, fourcc: str = "mp4v"):
+    def __init__(self, path: str | Path, fps: float, fourcc: str = "mp4v",
+                 group: AtomicGroup | None = None):
         self.path, self.fps, self.fourcc = Path(path), float(fps), fourcc
+        self.group = group
         self._stack = contextlib.ExitStack()
         self._writer = None
         self._size = None
         self.count = 0
 
     def __enter__(self) -> VideoWriter:
-        self._tmp = self._stack.enter_context(atomic_path(self.path))
+        if self.group is not None:
+            self._tmp = self.group.path(self.path)
+        else:
+            self._tmp = self._stack.enter_context(atomic_path(self.path))
         return self
 
     def write(self, frame_bgr: np.ndarray) -> None:
@@ -78,6 +84,8 @@ class VideoWriter:
             self._writer.release()
         if exc_type is None and self.count == 0:
             # nothing was written: drop the temporary file instead of renaming it
+            if self.group is not None:
+                self.group.discard(self._tmp)
             self._stack.__exit__(OSError, OSError("no frames"), None)
             return False
         if exc_type is None:
