@@ -533,13 +533,13 @@ def check_summary_json(path: str | Path | None) -> None:
     """Refuse a ``--summary-json`` that cannot be written, before any work is done."""
     if path is None:
         return
+    from lanetorch.io.atomic import check_output_file
+
     p = Path(path)
     if p.is_dir():
         raise InputError(f"--summary-json {p}: is a folder; give a file name such as "
                          f"{p / 'summary.json'}")
-    parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise InputError(f"--summary-json {p}: {parent} is not a folder")
+    check_output_file(p, "--summary-json")
 
 
 def run_bags(bags: list[str | Path], out: str | Path, options: BagOptions, workers: int = 1,

@@ -518,6 +518,8 @@ def load(path: str | Path) -> Checkpoint:
     try:
         if path.is_dir():
             raise CheckpointError(f"{path}: is a folder, not a checkpoint file")
+        if path.exists() and not path.is_file():  # a device or a pipe: never ends
+            raise CheckpointError(f"{path}: {NOT_A_CHECKPOINT} (not a regular file)")
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
             raise CheckpointError(f"{path}: {NOT_A_CHECKPOINT} ({size:,} bytes; checkpoints "

@@ -88,10 +88,13 @@ def _say(line: str) -> None:
 
 
 def _write_png(path: Path, bgr) -> None:
+    # encoded here and written by Python: a write error (a full disk) is an OSError with
+    # its reason, and any file name works (OpenCV's own writer crashes on some)
+    ok, buf = cv2.imencode(".png", bgr)
+    if not ok:
+        raise OutputError(errno.EIO, "cannot encode the picture as PNG", str(path))
     with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), bgr) or tmp.stat().st_size == 0:
-            raise OutputError(errno.EIO, "cannot write the image (is the disk full?)",
-                              str(path))
+        tmp.write_bytes(buf.tobytes())
 
 
 def _prepare_folder(folder: Path, cleaned: set[Path]) -> None:

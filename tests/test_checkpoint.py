@@ -80,3 +80,58 @@ def test_camera_homography_is_metric():
     assert torch.allclose(bev, expected, atol=1e-6)
     # a level camera puts the horizon at cy
     assert cam.horizon_row(721.5, 172.9, 0.0) == pytest.approx(172.9)
+
+
+def test_every_checkpoint_field_declares_its_range():
+    """A new field gets its range by one declaration (``metadata=bounds(...)``): this test
+    names any numeric, string or band field that has none."""
+    import dataclasses
+
+    from lanetorch.checkpoint import (
+        Band,
+        Denoise,
+        LineFitParams,
+        Morphology,
+        Thresholds,
+        field_bounds,
+    )
+
+    missing = []
+    for cls in (Thresholds, Morphology, LineFitParams, Denoise):
+        for f in dataclasses.fields(cls):
+            value = getattr(cls(), f.name)
+            spec = field_bounds(f)
+            if isinstance(value, bool):
+                continue
+            if isinstance(value, Band):
+                ok = "range" in spec
+            elif isinstance(value, str):
+                ok = "choices" in spec
+            else:
+                ok = "min" in spec or "choices" in spec
+            if not ok:
+                missing.append(f"{cls.__name__}.{f.name}")
+    assert missing == []
+
+
+@pytest.mark.parametrize("block,key,value", [
+    ("line_fit", "n_windows", 0), ("line_fit", "base_peak_share", 0.0),
+    ("thresholds", "temperature", 0.0), ("denoise", "kernel_size", 6),
+    ("morphology", "open_kernel_px", -1), ("line_fit", "lane_width_m", [3.0, 3.0]),
+])
+def test_bounds_are_checked_generically(block, key, value):
+    data = load_preset("gem").to_json()
+    data[block][key] = value
+    with pytest.raises(CheckpointError, match=f"{block}.{key}"):
+        from_json(data, "bad.json")
+
+
+def test_a_key_left_out_of_a_block_takes_its_default_but_a_block_is_required():
+    data = load_preset("gem").to_json()
+    del data["line_fit"]["couple_windows"]  # written before the field existed
+    assert from_json(data, "old.json").line_fit.couple_windows is False
+    del data["morphology"]
+    assert from_json(data, "old.json").morphology.open_kernel_px == 0
+    del data["thresholds"]
+    with pytest.raises(CheckpointError, match="thresholds.*missing"):
+        from_json(data, "old.json")

@@ -20,6 +20,7 @@ import torch
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.errors import InputError
 from lanetorch.io.frames import bgr_to_tensor, read_image
+from lanetorch.io.image_files import imread
 from lanetorch.io.labels import read_labels
 from lanetorch.threshold.roi import roi_mask
 from training.features import compute_features
@@ -126,12 +127,21 @@ def _read_synthetic(root: Path) -> list[dict]:
     path = root / "labels.jsonl"
     if not path.is_file():
         raise InputError(f"{root}: no labels.jsonl (is this a `lanetorch synth` folder?)")
+    from lanetorch.io.labels import read_text
+
     out = []
-    for i, line in enumerate(path.read_text().splitlines(), 1):
+    for i, line in enumerate(read_text(path, "labels.jsonl").splitlines(), 1):
+        if not line.strip():
+            continue
         try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError as exc:
+            lab = json.loads(line)
+        except (ValueError, RecursionError) as exc:
             raise InputError(f"{path}: line {i}: not valid JSON") from exc
+        if not isinstance(lab, dict) or not isinstance(lab.get("image"), str) or \
+                not isinstance(lab.get("mask"), str) or not isinstance(lab.get("lanes"), list):
+            raise InputError(f"{path}: line {i}: expected an object with image, mask and "
+                             "lanes (a `lanetorch synth` label)")
+        out.append(lab)
     return out
 
 
@@ -155,9 +165,13 @@ def load_frames(data: str | Path, fmt: str, ckpt: Checkpoint, frames: int | None
         raise InputError(f"{root}: unknown label format {fmt!r}; expected {', '.join(FORMATS)}")
     entries = []
     if fmt == "synthetic":
-        for lab in _read_synthetic(root):
-            entries.append(dict(image=root / lab["image"], mask=root / lab["mask"],
-                                **_synthetic_entry(lab)))
+        for i, lab in enumerate(_read_synthetic(root), 1):
+            try:
+                entries.append(dict(image=root / lab["image"], mask=root / lab["mask"],
+                                    **_synthetic_entry(lab)))
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+                raise InputError(f"{root / 'labels.jsonl'}: label {i}: malformed lanes "
+                                 f"({type(exc).__name__}: {exc})") from exc
     else:
         for lf in read_labels(root, fmt):
             entries.append(dict(image=lf.image_path, mask=None, polylines=lf.lanes,
@@ -176,7 +190,7 @@ def load_frames(data: str | Path, fmt: str, ckpt: Checkpoint, frames: int | None
             if (sx, sy) != (1.0, 1.0):
                 bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
             if e["mask"] is not None:
-                ids = cv2.imread(str(e["mask"]), cv2.IMREAD_UNCHANGED)
+                ids = imread(e["mask"], cv2.IMREAD_UNCHANGED)
                 if ids is None:
                     raise InputError(f"{e['mask']}: cannot read lane mask")
                 lane = cv2.resize(ids, (w, h), interpolation=cv2.INTER_NEAREST) > 0

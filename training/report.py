@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from lanetorch.io.atomic import atomic_path, atomic_write_text
+from lanetorch.io.image_files import imwrite
 
 COLOURS_BGR = [(40, 40, 40), (200, 80, 0), (0, 140, 255), (0, 160, 0), (160, 0, 160)]
 
@@ -50,7 +51,7 @@ def plot_loss_curves(history: dict[str, list[float]], path: str | Path,
     cv2.putText(img, str(n), (w - right - 30, h - bottom + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                 (90, 90, 90), 1, cv2.LINE_AA)
     with atomic_path(path) as tmp:
-        cv2.imwrite(str(tmp), img)
+        imwrite(tmp, img, ".png")
 
 
 def write_report(path: str | Path, report: dict) -> None:

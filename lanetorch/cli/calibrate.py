@@ -38,9 +38,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import cv2
-
     from lanetorch.io.atomic import check_output_file
+    from lanetorch.io.frames import read_image
 
     check_output_file(args.out)
     root = Path(args.images)
@@ -60,9 +59,13 @@ def run(args) -> int:
         print(f"error: {root}: no images ({', '.join(sorted(IMAGE_EXTENSIONS))})",
               file=sys.stderr)
         return 1
-    unreadable = [p for p in paths if cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) is None]
-    for p in unreadable:  # each bad photo is left out, not the calibration
-        print(f"warning: {p}: not a readable image; skipped", file=sys.stderr)
+    unreadable = []
+    for p in paths:  # each bad photo is left out, not the calibration
+        try:
+            read_image(p)
+        except InputError as exc:
+            unreadable.append(p)
+            print(f"warning: {exc}; skipped", file=sys.stderr)
     paths = [p for p in paths if p not in unreadable]
     if not paths:
         print(f"error: {root}: none of the images is readable", file=sys.stderr)

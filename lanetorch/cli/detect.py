@@ -81,11 +81,13 @@ def detect(args: argparse.Namespace) -> int:
         summary_table,
     )
     from lanetorch.io.atomic import prepare_output_folder
+    from lanetorch.io.frames import opencv_path
     from lanetorch.io.inputs import collect_inputs
     from lanetorch.io.output_names import OutputNames, common_root, relative_stem
 
     # everything that would stop the whole run is checked before any work is done
     ckpt = checkpoint_from_args(args)
+    opencv_path(args.out)  # the videos are written by OpenCV
     out = prepare_output_folder(args.out)
     check_summary_json(args.summary_json)
     if args.calibration:
@@ -107,6 +109,34 @@ def detect(args: argparse.Namespace) -> int:
             [i.path for i in folders], reserved=("annotated", "birdseye"))
         for note in notes:
             _say(note)
+    images_named: list[tuple[Path, str]] = []
+    if images:
+        root = common_root(images)
+        names = OutputNames()
+        images_named = [(p, names.claim(relative_stem(p, root), p)) for p in images]
+        for note in names.notes:
+            _say(note)
+    # an output must never land on an input (--out inside the inputs' folders)
+    planned = {}
+    for i, name in zip(folders, folder_names, strict=True):
+        d = out / name if name else out
+        planned[i.path] = [d / f for f in ("annotated.mp4", "birdseye.mp4", "lanes.jsonl",
+                                           "annotated.bag")]
+    shared = [out / "lanes.jsonl"] + ([out / "annotated.mp4", out / "birdseye.mp4"]
+                                      if args.sequence else [])
+    for p, name in images_named:
+        planned[p] = [out / "annotated" / f"{name}.png", out / "birdseye" / f"{name}.png",
+                      *shared]
+    clobbered = _overwrites_an_input(planned, [i.path for i in inputs])
+    for path, target in clobbered.items():
+        problems.append(f"{path}: its outputs would overwrite the input {target}; give "
+                        "--out a folder outside the inputs")
+        _say(f"[failed] {problems[-1]}")
+    folder_names = [n for i, n in zip(folders, folder_names, strict=True)
+                    if i.path not in clobbered]
+    folders = [i for i in folders if i.path not in clobbered]
+    images_named = [(p, n) for p, n in images_named if p not in clobbered]
+    images = [p for p, _ in images_named]
     rows: list[tuple[str, BagResult]] = []
 
     bag_jobs = []
@@ -142,11 +172,7 @@ def detect(args: argparse.Namespace) -> int:
                             calibration=args.calibration, fps=args.fps,
                             batch_size=args.batch_size, force=args.force)
         if images:
-            root = common_root(images)
-            names = OutputNames()
-            named = [(p, names.claim(relative_stem(p, root), p)) for p in images]
-            for note in names.notes:
-                _say(note)
+            named = list(images_named)
             if args.sequence:
                 named.sort(key=lambda item: item[1])  # one drive, in name order
                 result, failures = process_sequence(det, named, out, opts)
@@ -185,6 +211,22 @@ def detect(args: argparse.Namespace) -> int:
         atomic_write_text(args.summary_json, json.dumps([asdict(r) for r in results],
                                                         indent=1))
     return 1 if any(r.status in ("failed", "partial") for r in results) else 0
+
+
+def _overwrites_an_input(planned: dict[Path, list[Path]], inputs: list[Path]
+                         ) -> dict[Path, Path]:
+    """The inputs whose planned outputs would land on an input file: {input: the file}."""
+    import os
+
+    real = {os.path.realpath(p): p for p in inputs}
+    hit = {}
+    for source, targets in planned.items():
+        for target in targets:
+            other = real.get(os.path.realpath(target))
+            if other is not None:
+                hit[source] = other
+                break
+    return hit
 
 
 def _report_failed(r) -> None:

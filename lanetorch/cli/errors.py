@@ -31,11 +31,16 @@ import traceback
 
 from lanetorch.errors import InputError, describe_os_error
 
+# OpenCV reads its decoders' pixel limit when it is imported, and the commands import it
+# after this module: an image bigger than a camera's is refused instead of filling memory
+os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(2**27))
+
 DEBUG_ENV = "LANETORCH_DEBUG"
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 1
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a writer whose reader left
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM
 
 
 def add_debug_argument(parser: argparse.ArgumentParser) -> None:
@@ -89,11 +94,32 @@ def quiet_native_libraries() -> None:
             cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
 
 
+def _printable_streams() -> None:
+    """File names that are not valid UTF-8 are printed with escapes instead of raising."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            stream.reconfigure(errors="backslashreplace")
+
+
+def _terminate_cleanly() -> None:
+    """SIGTERM (``kill``, a job scheduler) unwinds like Ctrl-C: temporary files are removed
+    and finished work is kept, instead of the process vanishing mid-write."""
+    import signal
+
+    def handler(signum, frame):
+        raise SystemExit(EXIT_TERMINATED)
+
+    with contextlib.suppress(ValueError, OSError):  # not the main thread: leave it
+        signal.signal(signal.SIGTERM, handler)
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Run ``args._run(args)``; every exception becomes one line on stderr and a code."""
     debug = debug_enabled(args)
     if not debug:
         quiet_native_libraries()
+    _printable_streams()
+    _terminate_cleanly()
     try:
         code = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows up here for buffered output

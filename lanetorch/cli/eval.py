@@ -13,8 +13,6 @@ import json
 import sys
 from pathlib import Path
 
-import cv2
-
 from lanetorch.cli import types
 from lanetorch.errors import InputError
 from lanetorch.evaluation.evaluate import (
@@ -25,6 +23,7 @@ from lanetorch.evaluation.evaluate import (
 )
 from lanetorch.evaluation.worst_frames import worst_frames_image
 from lanetorch.io.atomic import atomic_path, atomic_write_text, prepare_output_folder
+from lanetorch.io.image_files import imwrite
 from lanetorch.io.labels import FORMATS, read_labels
 from lanetorch.io.progress import Progress
 
@@ -57,8 +56,8 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as exc:
         raise InputError(f"--pred-size: expected WxH such as 1242x375, got {text!r}") from exc
-    if w < 1 or h < 1:
-        raise InputError(f"--pred-size: expected positive sizes, got {text!r}")
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise InputError(f"--pred-size: expected sizes from 1 to 16384, got {text!r}")
     return w, h
 
 
@@ -109,7 +108,7 @@ def run(args) -> int:
         if args.worst > 0 else None
     if picture is not None:
         with atomic_path(out / "eval_worst.png") as tmp:
-            if not cv2.imwrite(str(tmp), picture):
+            if not imwrite(tmp, picture, ".png"):
                 print(f"error: {out / 'eval_worst.png'}: cannot write", file=sys.stderr)
                 return 1
     print(_table(summary))

@@ -88,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     try:
+        if args.geometry_only and args.thresholds_only:
+            raise InputError("--geometry-only and --thresholds-only together leave nothing "
+                             "to fit; give one of them")
         for path in _output_paths(out):  # before the fit, not after it
             check_output_file(path)
         init = _init_checkpoint(args.init)

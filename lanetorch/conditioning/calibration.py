@@ -33,6 +33,7 @@ import torch.nn.functional as F
 
 from lanetorch.errors import InputError
 from lanetorch.io.atomic import atomic_write_text
+from lanetorch.io.image_files import imread
 from lanetorch.io.progress import Progress
 
 FORMAT = "lanetorch-calibration/1"
@@ -78,6 +79,8 @@ class Calibration:
         try:
             if path.is_dir():
                 raise InputError(f"{path}: is a folder, not a calibration file")
+            if path.exists() and not path.is_file():
+                raise InputError(f"{path}: not a calibration file (not a regular file)")
             if path.stat().st_size > MAX_FILE_BYTES:
                 raise InputError(f"{path}: not a calibration file (too large)")
             text = path.read_bytes().decode("utf-8-sig")
@@ -158,6 +161,8 @@ def _validated(path: Path, data: dict) -> tuple:
 
 def find_corners(gray: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | None:
     """Sub-pixel inner corners ``(cols * rows, 1, 2)`` px of a chessboard, or ``None``."""
+    if min(gray.shape[:2]) < 2 * (max(pattern) + 1):
+        return None  # too small to hold the board (and OpenCV's thresholds would fail)
     found, corners = cv2.findChessboardCorners(
         gray, pattern, cv2.CALIB_CB_ADAPTIVE_THRESH + cv2.CALIB_CB_NORMALIZE_IMAGE)
     if not found:
@@ -187,7 +192,7 @@ def calibrate(paths: list[str | Path], pattern: tuple[int, int] = (9, 6),
         raise InputError("calibrate: no images given")
     images = {}
     for p in paths:
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        img = imread(p, cv2.IMREAD_GRAYSCALE)
         if img is None:
             raise InputError(f"{p}: not a readable image")
         images[p] = img

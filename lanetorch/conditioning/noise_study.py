@@ -31,6 +31,7 @@ from lanetorch.conditioning.gaussian import gaussian_blur
 from lanetorch.conditioning.median import median_blur
 from lanetorch.conditioning.noise import add_noise
 from lanetorch.io.atomic import atomic_path, atomic_write_text
+from lanetorch.io.image_files import imwrite
 from lanetorch.io.progress import Progress
 
 # level meaning per kind: fraction of pixels hit; sigma; photons of a white pixel; sigma
@@ -261,5 +262,5 @@ def write_outputs(out_dir: str | Path, rows: list[dict], summary: list[dict],
     atomic_write_text(paths["summary_csv"], to_csv(summary))
     atomic_write_text(paths["summary_md"], to_markdown(summary, image_names))
     with atomic_path(paths["figure"]) as tmp:
-        cv2.imwrite(str(tmp), figure_bgr)
+        imwrite(tmp, figure_bgr, ".png")
     return paths

@@ -24,6 +24,8 @@ from lanetorch.io.labels import LabelledFrame
 # prediction's end is taken as covered (CULane's bottom label row is y = H, one past the
 # last image row).
 PRED_REACH_PX = 5.0
+# predicted points further than this from the image origin are not pixel positions
+MAX_POINT_PX = 1e6
 
 
 @dataclass
@@ -71,7 +73,9 @@ def read_predictions(path: str | Path) -> list[dict]:
     try:
         if path.is_dir():
             raise InputError(f"{path}: is a folder; give the lanes.jsonl inside it")
-        text = path.read_bytes().decode("utf-8")
+        if path.exists() and not path.is_file():
+            raise InputError(f"{path}: not a regular file")
+        text = path.read_bytes().decode("utf-8-sig")
     except OSError as exc:
         raise InputError(f"{path}: cannot read predictions: {exc.strerror}") from exc
     except UnicodeDecodeError as exc:
@@ -107,6 +111,9 @@ def read_predictions(path: str | Path) -> list[dict]:
                                  "[[x, y], ...]") from exc
             if not np.all(np.isfinite(pts)):
                 raise InputError(f"{path}: line {lineno}: '{side}' points contain NaN")
+            if pts.size and np.abs(pts).max() > MAX_POINT_PX:
+                raise InputError(f"{path}: line {lineno}: '{side}' points lie more than "
+                                 f"{MAX_POINT_PX:g} px from the image: not pixel positions")
         records.append(rec)
     if not records:
         raise InputError(f"{path}: no prediction records")

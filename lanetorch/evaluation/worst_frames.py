@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 from lanetorch.evaluation.evaluate import FrameScore, badness, prediction_lanes
+from lanetorch.io.image_files import imread
 from lanetorch.io.labels import LabelledFrame
 
 LABEL_BGR = (0, 220, 0)        # labelled lanes, green; the ego pair drawn thicker
@@ -58,7 +59,7 @@ def worst_frames_image(scores: list[FrameScore], frames: list[LabelledFrame],
     for i in order:
         if len(tiles) == count:
             break
-        img = cv2.imread(str(frames[i].image_path), cv2.IMREAD_COLOR)
+        img = imread(frames[i].image_path, cv2.IMREAD_COLOR)
         if img is None:
             continue
         tiles.append(draw_frame(img, frames[i], records[i], caption(scores[i]), tile_width_px))

@@ -22,6 +22,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from lanetorch.errors import OutputError
+
 # temporaries in the format of earlier versions (no process tag) count as stale after this
 LEGACY_STALE_S = 3600.0
 _TAG_RE = re.compile(r"\.lt(?P<pid>\d+)-(?P<start>\d+)-(?P<host>[0-9a-f]{8})\.[^.]+\.tmp")
@@ -96,6 +98,16 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
     return removed
 
 
+def _check_target(path: Path) -> None:
+    """Refuse to write over a folder or over what is not a regular file: renaming onto a
+    device (``/dev/null``) or a pipe would replace it."""
+    if path.is_dir():
+        raise IsADirectoryError(21, "is a folder, cannot write a file there", str(path))
+    if os.path.lexists(path) and not os.path.islink(path) and not path.is_file():
+        raise OutputError(1, "is not a regular file (a device or a pipe); it is not "
+                          "replaced", str(path))
+
+
 def temporary_name(path: Path, suffix: str | None = None) -> tuple[str, str]:
     """(prefix, suffix) for ``tempfile`` beside ``path``."""
     suffix = path.suffix if suffix is None else suffix
@@ -115,8 +127,7 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.is_dir():
-        raise IsADirectoryError(21, "is a folder, cannot write a file there", str(path))
+    _check_target(path)
     prefix, tmp_suffix = temporary_name(path, suffix)
     fd, tmp_name = tempfile.mkstemp(prefix=prefix, suffix=tmp_suffix, dir=path.parent)
     os.close(fd)
@@ -156,8 +167,7 @@ class AtomicGroup:
         target = Path(target)
         if self.make_folders:
             target.parent.mkdir(parents=True, exist_ok=True)
-        if target.is_dir():
-            raise IsADirectoryError(21, "is a folder, cannot write a file there", str(target))
+        _check_target(target)
         prefix, tmp_suffix = temporary_name(target, suffix)
         fd, tmp_name = tempfile.mkstemp(prefix=prefix, suffix=tmp_suffix, dir=target.parent)
         os.close(fd)
@@ -238,6 +248,9 @@ def check_output_file(path: str | Path, what: str = "--out") -> Path:
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{what} {p}: is a folder; give a file name")
+    if os.path.lexists(p) and not os.path.islink(p) and not p.is_file():
+        raise InputError(f"{what} {p}: is not a regular file (a device or a pipe); give a "
+                         "file name")
     if p.name in ("", ".", ".."):
         raise InputError(f"{what} {p}: give a file name")
     prepare_output_folder(p.parent if str(p.parent) else Path("."), what=f"{what} {p}: folder")

@@ -3,25 +3,25 @@ the conversions to and from the library's (B, 3, H, W) float RGB tensors."""
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
-import tempfile
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-# Decoders' limits, read by OpenCV at its first decode: an image of more pixels than a
-# real camera's (a decompression bomb) is refused instead of filling memory.
-os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(2**27))  # 134 Mpx
+import cv2
+import numpy as np
+import torch
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-from lanetorch.errors import InputError  # noqa: E402
-from lanetorch.io.inputs import IMAGE_EXTENSIONS, VIDEO_EXTENSIONS  # noqa: E402, F401
+from lanetorch.errors import InputError
+from lanetorch.io.image_files import (  # noqa: F401 - imread, imwrite: part of this API
+    MAX_DECODE_PIXELS,
+    header_size,
+    imread,
+    imwrite,
+    native_messages,
+    opencv_path,
+)
+from lanetorch.io.inputs import IMAGE_EXTENSIONS, VIDEO_EXTENSIONS  # noqa: F401
 
 # a video whose container announces more frames than it yields by more than this share
 # (and one frame) is reported as cut short
@@ -74,32 +74,6 @@ def check_frame(bgr: np.ndarray | None, source: str) -> np.ndarray:
     return bgr
 
 
-@contextlib.contextmanager
-def native_messages() -> Iterator[dict]:
-    """Catch what C libraries (libjpeg, libpng) print on file descriptor 2 while the block
-    runs; ``["text"]`` holds it afterwards. Where stderr has no descriptor (a test's
-    capture, a GUI), nothing is caught."""
-    caught = {"text": ""}
-    try:
-        fd = sys.stderr.fileno()
-        sys.stderr.flush()
-        saved = os.dup(fd)
-    except (AttributeError, ValueError, OSError):
-        yield caught
-        return
-    try:
-        with tempfile.TemporaryFile() as tmp:
-            os.dup2(tmp.fileno(), fd)
-            try:
-                yield caught
-            finally:
-                os.dup2(saved, fd)
-                tmp.seek(0)
-                caught["text"] = " ".join(tmp.read(2000).decode("utf-8", "replace").split())
-    finally:
-        os.close(saved)
-
-
 def _jpeg_problem(data: bytes) -> str | None:
     """Why JPEG bytes cannot be a whole picture (None if they can)."""
     if data[:2] != b"\xff\xd8":
@@ -125,6 +99,10 @@ def read_image(path: str | Path) -> np.ndarray:
     problem = _jpeg_problem(data)
     if problem:
         raise InputError(f"{path}: {problem}")
+    size = header_size(data)
+    if size is not None and size[0] * size[1] > MAX_DECODE_PIXELS:
+        raise InputError(f"{path}: {size[0]}x{size[1]} pixels is more than a camera's "
+                         f"(at most {MAX_DECODE_PIXELS:,}); not decoded")
     with native_messages() as caught:
         try:
             bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -171,6 +149,7 @@ class VideoFrames:
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(f"{self.path}: no such file")
+        opencv_path(self.path)
         self.frames_announced, self.fps = video_info(self.path)
         self.frames_read = 0
 

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from lanetorch.errors import InputError
+from lanetorch.io.image_files import imread
 
 FORMATS = ("culane", "tusimple-masks", "tusimple-json", "synthetic")
 # TuSimple samples rows every 10 px (h_samples); masks are sampled the same way
@@ -46,6 +47,8 @@ def read_text(path: Path, what: str) -> str:
     try:
         if path.is_dir():
             raise InputError(f"{path}: is a folder, expected a {what}")
+        if path.exists() and not path.is_file():
+            raise InputError(f"{path}: not a regular file, expected a {what}")
         return path.read_bytes().decode("utf-8-sig")
     except OSError as exc:
         raise InputError(f"{path}: cannot read {what}: {exc.strerror}") from exc
@@ -84,7 +87,7 @@ def read_culane_lines(path: str | Path) -> list[np.ndarray]:
 def _read_grey(path: Path, what: str) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: {what} is missing")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    img = imread(path, cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"{path}: cannot decode {what}")
     if img.ndim == 3:
@@ -156,7 +159,7 @@ def ego_indices(lanes: list[np.ndarray], image_width: float,
 
 def _image_size(path: Path) -> tuple[int, int] | None:
     """(W, H) of an image, or None when it cannot be read (labels stay usable)."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+    img = imread(path, cv2.IMREAD_UNCHANGED) if path.is_file() else None
     return None if img is None else (img.shape[1], img.shape[0])
 
 

@@ -47,6 +47,8 @@ def relative_stem(path: Path, root: Path, keep_suffix: bool = False) -> str:
     if not keep_suffix and parts:
         parts[-1] = Path(parts[-1]).stem or parts[-1]
     name = str(PurePosixPath(*parts)) if parts else Path(path).stem
+    # a file name that is not valid UTF-8 gets one that is (U+FFFD for the bad bytes)
+    name = os.fsencode(name).decode("utf-8", "replace")
     return name if name not in ("", ".") else "input"
 
 

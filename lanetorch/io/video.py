@@ -12,6 +12,7 @@ import numpy as np
 
 from lanetorch.errors import OutputError
 from lanetorch.io.atomic import AtomicGroup, atomic_path
+from lanetorch.io.image_files import opencv_path
 
 
 def check_video_file(path: str | Path, frames: int, target: str | Path | None = None) -> None:
@@ -19,7 +20,7 @@ def check_video_file(path: str | Path, frames: int, target: str | Path | None = 
     frames and its last frame decodes. OpenCV's writer never reports a failed write (a
     full disk leaves a file without its index), so this is how a failure is noticed."""
     name = target or path
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(opencv_path(path))
     try:
         if not cap.isOpened():
             raise OutputError(errno.EIO, f"the video written ({frames} frames) cannot be "
@@ -69,7 +70,8 @@ class VideoWriter:
         h, w = frame_bgr.shape[:2]
         if self._writer is None:
             self._size = (w, h)
-            self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*self.fourcc),
+            self._writer = cv2.VideoWriter(opencv_path(self._tmp),
+                                           cv2.VideoWriter_fourcc(*self.fourcc),
                                            self.fps, self._size)
             if not self._writer.isOpened():
                 raise OutputError(errno.EIO, f"cannot open a video writer ({self.fourcc}, "
