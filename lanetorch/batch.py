@@ -460,7 +460,31 @@ def _clean_after_death(job: BagJob, created: bool) -> None:
             job.out_dir.rmdir()
 
 
+def check_ray_address(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse, in seconds, a ``--ray ADDRESS`` nothing answers at (``ray.init`` would
+    retry for minutes): ``host:port`` or ``ray://host:port``; ``auto`` is always fine."""
+    import socket
+
+    if address == "auto":
+        return
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, _, port = hostport.rpartition(":")
+    try:
+        number = int(port)
+        if not host or not 0 < number < 65536:
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--ray {address}: expected auto or HOST:PORT (e.g. 10.0.0.5:6379)"
+                         ) from None
+    try:
+        socket.create_connection((host.strip("[]"), number), timeout=timeout_s).close()
+    except OSError as exc:
+        raise InputError(f"--ray {address}: no Ray cluster answers there "
+                         f"({exc.strerror or exc})") from exc
+
+
 def _run_ray(jobs, address: str, on_result) -> list[BagResult]:
+    check_ray_address(address)
     try:
         import ray
     except ImportError as exc:

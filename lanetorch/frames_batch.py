@@ -287,6 +287,10 @@ def process_images(det, images: list[tuple[Path, str]], out: Path, opts: FrameOp
     key = options_key(opts)
     cleaned: set[Path] = set()
     _prepare_folder(out, cleaned)
+    for folder in {out / kind / name for _, name in images for kind in ("annotated",
+                                                                       "birdseye")}:
+        if folder.parent.is_dir() and folder.parent not in cleaned:
+            _prepare_folder(folder.parent, cleaned)  # what a killed run left there
     journal = _Journal(out, key, opts.force)
     results: list[BagResult] = []
     records: dict[str, dict] = {}

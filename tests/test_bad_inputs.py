@@ -743,3 +743,91 @@ def test_no_hang_on_a_fifo_named_like_an_image(tmp_path, capsys, frame):
     assert rc == 1 and "cam.png: not a regular file" in err
     assert (tmp_path / "o" / "annotated" / "good.png").exists()
 
+
+
+def test_damaged_jpeg_that_decodes_is_named_in_a_warning(tmp_path, frame):
+    """libjpeg prints its complaint to the terminal without a file name; the CLI catches
+    it and names the file (a subprocess: the complaint goes to file descriptor 2)."""
+    data = bytearray(cv2.imencode(".jpg", frame)[1].tobytes())
+    for k in range(len(data) // 2, len(data) // 2 + 400, 7):
+        if data[k] != 0xFF and data[k - 1] != 0xFF:
+            data[k] = 0xFF
+    jpg = tmp_path / "damaged.jpg"
+    jpg.write_bytes(bytes(data))
+    p = subprocess.run([sys.executable, "-m", "lanetorch", "detect", str(jpg), "--preset",
+                        "gem", "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       env=cli_env(), timeout=120)
+    assert p.returncode == 0 and "Traceback" not in p.stderr
+    warning = [line for line in p.stderr.splitlines() if "Corrupt JPEG" in line]
+    assert warning and warning[0].startswith(f"warning: {jpg}: the decoder reports")
+    assert (tmp_path / "o" / "annotated" / "damaged.png").exists()
+
+
+def test_sigterm_unwinds_and_the_next_run_goes_on(tmp_path, frame):
+    frames = tmp_path / "frames"
+    for i in range(40):
+        _png(frames / f"{i:04d}.png", np.roll(frame, 5 * i, axis=1))
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "lanetorch", "detect", str(frames), "--preset", "gem",
+            "--out", str(out)]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=cli_env())
+    journal = out / ".images.jsonl"
+    t0 = time.time()
+    while time.time() - t0 < 120 and p.poll() is None:
+        if journal.exists() and len(journal.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143 and "terminated (SIGTERM)" in err and "Traceback" not in err
+    assert temporaries(out) == [] and not (out / "lanes.jsonl").exists()
+    rerun = subprocess.run(args, capture_output=True, text=True, env=cli_env(), timeout=300)
+    assert rerun.returncode == 0 and len(records(out / "lanes.jsonl")) == 40
+
+
+def test_a_ray_address_nothing_answers_at_is_refused_in_seconds(tmp_path, capsys, frame):
+    bag = write_image_bag(tmp_path / "a.bag", drift(frame, 2), start_ns=START_NS)
+    t0 = time.perf_counter()
+    rc, _, err = run(["detect", bag, "--preset", "gem", "--out", tmp_path / "o", "--ray",
+                      "127.0.0.1:1"], capsys)
+    assert rc == 2 and "--ray 127.0.0.1:1: no Ray cluster answers there" in err
+    assert time.perf_counter() - t0 < 30
+
+
+def test_fit_result_is_rescued_when_the_save_fails(tmp_path, capsys, monkeypatch):
+    from lanetorch.checkpoint import Checkpoint, load
+
+    out = tmp_path / "fit.json"
+    real = Checkpoint.save
+
+    def save(self, path):
+        if Path(path) == out:
+            raise OSError(28, "No space left on device", str(path))
+        return real(self, path)
+    monkeypatch.setattr(Checkpoint, "save", save)
+    rc, _, err = run(["fit", "--render", "gem", "--frames", "2", "--steps", "2", "--init",
+                      "gem-handset", "--out", out], capsys)
+    assert rc == 1 and "No space left on device" in err and "Traceback" not in err
+    rescued = Path(err.split("saved at ")[1].split(" instead")[0])
+    try:
+        assert load(rescued).image_size == (640, 480)  # the fit is there, and loads
+    finally:
+        rescued.unlink()
+
+
+def test_writing_never_replaces_a_device_or_an_input(tmp_path, capsys, frame):
+    from lanetorch.errors import OutputError
+    from lanetorch.io.atomic import atomic_write_text
+
+    with pytest.raises(OutputError, match="not a regular file"):
+        atomic_write_text("/dev/null", "x")
+    assert Path("/dev/null").is_char_device()
+    rc, _, err = run(["fit", "--render", "gem", "--frames", "2", "--steps", "2", "--init",
+                      "gem-handset", "--out", "/dev/null"], capsys)
+    assert rc == 2 and "not a regular file" in err and Path("/dev/null").is_char_device()
+    (tmp_path / "o" / "annotated").mkdir(parents=True)
+    own = _png(tmp_path / "o" / "annotated" / "x.png", frame)
+    before = own.read_bytes()
+    rc, _, err = run(["detect", own.parent, "--preset", "gem", "--out", tmp_path / "o"], capsys)
+    assert rc == 1 and "would overwrite the input" in err and own.read_bytes() == before

@@ -301,5 +301,6 @@ def test_cli_synth(tmp_path, capsys):
                      "--conditions", "fog"]) == 2
     assert "fog" in capsys.readouterr().err
     (tmp_path / "file").write_text("not a folder")
-    assert cli_main(["synth", "--frames", "1", "--out", str(tmp_path / "file")]) == 1
+    # an unusable --out is refused before rendering, as every command does (exit 2)
+    assert cli_main(["synth", "--frames", "1", "--out", str(tmp_path / "file")]) == 2
     assert "file" in capsys.readouterr().err

@@ -90,6 +90,9 @@ def detect(args: argparse.Namespace) -> int:
     opencv_path(args.out)  # the videos are written by OpenCV
     out = prepare_output_folder(args.out)
     check_summary_json(args.summary_json)
+    if args.ray:
+        from lanetorch.batch import check_ray_address
+        check_ray_address(args.ray)
     if args.calibration:
         from lanetorch.conditioning.calibration import Undistorter
         Undistorter.from_file(args.calibration)

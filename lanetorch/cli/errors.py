@@ -94,6 +94,10 @@ def quiet_native_libraries() -> None:
             cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised where the process is, so that every ``finally`` runs."""
+
+
 def _printable_streams() -> None:
     """File names that are not valid UTF-8 are printed with escapes instead of raising."""
     for stream in (sys.stdout, sys.stderr):
@@ -107,7 +111,7 @@ def _terminate_cleanly() -> None:
     import signal
 
     def handler(signum, frame):
-        raise SystemExit(EXIT_TERMINATED)
+        raise _Terminated
 
     with contextlib.suppress(ValueError, OSError):  # not the main thread: leave it
         signal.signal(signal.SIGTERM, handler)
@@ -127,6 +131,10 @@ def run_command(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except _Terminated:
+        with contextlib.suppress(OSError, ValueError):
+            print("terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     except BrokenPipeError:
         _quiet_stdout()
         return EXIT_BROKEN_PIPE

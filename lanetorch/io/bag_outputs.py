@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lanetorch import errors
 from lanetorch.io.atomic import AtomicGroup
 
 ANNOTATE_TOPIC = "lane_detection/annotate"
@@ -60,7 +61,7 @@ POLL_S = 1.0
 WRITER_UNAVAILABLE = (OSError, ValueError, AttributeError)
 
 
-class OutputError(RuntimeError):
+class OutputError(errors.OutputError):
     """The outputs could not be written (disk full, the writer process died, ...)."""
 
 
