@@ -438,6 +438,8 @@ def _run_processes(jobs, workers, on_result) -> list[BagResult]:
             if w.job is not None:  # interrupted: stop at once
                 w.proc.terminate()
             w.stop()
+            if w.job is not None:  # and leave no trace of the bag it was on
+                _clean_after_death(jobs[w.job], created[w.job])
     return [results[i] for i in range(len(jobs))]
 
 
