@@ -96,14 +96,31 @@ class Band:
 
 @dataclass
 class Thresholds:
-    """Gradient and colour threshold parameters.
+    """Gradient, marking-width and colour threshold parameters.
 
     ``gradient_mode``: ``"magnitude"`` (Sobel x and y), ``"x"`` (Sobel x only) or
     ``"direction"`` (the magnitude band AND a direction band in radians).
+    ``gradient_scale``: ``"frame_max"`` (the assignment's ``255 * g / max(g)`` per frame)
+    or ``"relative"`` (the edge's step in percent of the local grey level plus
+    ``dark_offset``: the same for a marking in sun and in shade, whatever else the frame
+    holds). ``marking``: the band on the marking-width filter
+    (:mod:`lanetorch.threshold.marking`, percent contrast of a stripe of
+    ``marking_width_m`` against the road ``marking_side_m`` either side of it). ``edge``:
+    the band on the road-edge filter (:mod:`lanetorch.threshold.edge`, the step between
+    the road ``marking_side_m`` either side: kerbs, grass).
     """
     gradient: Band = _band(25.0, 100.0)
     gradient_mode: str = field(default="magnitude",
                                metadata=bounds(choices=("magnitude", "x", "direction")))
+    gradient_scale: str = field(default="frame_max",
+                                metadata=bounds(choices=("frame_max", "relative")))
+    marking: Band = _band(30.0, 255.0, enabled=False)
+    edge: Band = _band(30.0, 255.0, enabled=False)
+    marking_width_m: tuple[float, float] = field(default=(0.08, 0.35),
+                                                 metadata=bounds(0.0, 2.0, increasing=True))
+    marking_side_m: float = field(default=0.25, metadata=bounds(0.0, 5.0, min_exclusive=True))
+    # grey levels added to the local level of relative measures
+    dark_offset: float = field(default=20.0, metadata=bounds(0.0, 255.0, min_exclusive=True))
     direction_rad: Band = _band(0.7, 1.3, enabled=False, scale=(0.0, math.pi / 2))
     sobel_kernel: int = field(default=3, metadata=bounds(choices=(1, 3, 5, 7)))
     color: Band = _band(100.0, 255.0)
@@ -119,9 +136,13 @@ class Thresholds:
 
 @dataclass
 class Morphology:
-    """Noise removal on the combined binary: opening then small-blob removal."""
+    """Noise removal on the combined binary: opening then small-blob removal; in the
+    bird's-eye view, pixels in runs along the road shorter than ``bev_min_length_m`` are
+    dropped (a vertical opening: paint and kerbs run along the road, grass, gravel and
+    the edges of shadows across it do not)."""
     open_kernel_px: int = field(default=0, metadata=bounds(0, 51))  # 0, 1: no opening
     min_blob_px: int = field(default=0, metadata=bounds(0, 10_000_000))
+    bev_min_length_m: float = field(default=0.0, metadata=bounds(0.0, 100.0))  # 0: off
 
 
 @dataclass
@@ -148,6 +169,20 @@ class LineFitParams:
     # a sliding window without enough pixels moves as the other lane's window of its row
     # did (lanes are parallel) instead of staying put; False is the assignment's
     couple_windows: bool = False
+    # a fresh search tries up to this many histogram peaks per side, nearest the centre
+    # first, and keeps the first pair that passes the checks; 1 is the assignment's
+    base_candidates: int = field(default=1, metadata=bounds(1, 20))
+    # the parallel check allows the width to grow or shrink linearly with distance as far
+    # as a pitch error this large would make it (the road's slope and the car's pitch move
+    # a real camera's horizon by a degree or more); 0: the plain spread test
+    max_pitch_error_rad: float = field(default=0.0, metadata=bounds(0.0, 0.5))
+    # each lane is fitted again without the pixels further than this from its first fit
+    # (at the reference width, like the margins); 0 is the assignment's single fit
+    outlier_px: float = field(default=0.0, metadata=bounds(0.0, 2000.0))
+    # lanes are parallel: the two are fitted together (one shape, an offset each, and with
+    # max_pitch_error_rad a width changing linearly with distance), and of two windows of a
+    # row that move apart the one that moved more is on something else; False: each alone
+    joint_fit: bool = False
 
 
 @dataclass

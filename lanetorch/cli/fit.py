@@ -21,7 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--data", help="folder of labelled frames (with --format)")
     src.add_argument("--render", choices=["highway", "gem"],
                      help="render --frames synthetic frames of this scenario in memory")
-    p.add_argument("--format", choices=["synthetic", "culane", "tusimple-masks"],
+    p.add_argument("--format", choices=["synthetic", "culane", "tusimple-masks", "kitti-road"],
                    default="synthetic")
     p.add_argument("--conditions", default=None,
                    help="with --render: generator conditions, e.g. shadow:0.5,worn; several "
@@ -30,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", required=True, help="starting checkpoint: a preset name or a file")
     p.add_argument("--out", required=True, help="checkpoint JSON to write")
     p.add_argument("--steps", type=types.STEPS, default=300)
-    p.add_argument("--frames", type=types.FIT_FRAMES, default=None, help="use the first K frames")
+    p.add_argument("--frames", type=types.FIT_FRAMES, default=None,
+                   help="use the first K frames")
     p.add_argument("--skip", type=types.SKIP, default=0, help="skip this many frames first")
     p.add_argument("--seed", type=types.SEED, default=0)
     p.add_argument("--lane-width-m", type=types.LANE_WIDTH_M, default=3.6,
@@ -38,6 +39,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
+    p.add_argument("--select-bands", action="store_true",
+                   help="fit which threshold bands are on as well as their edges")
+    p.add_argument("--tune-detection", action="store_true",
+                   help="last, switch and move bands while the lanes found on the fit "
+                        "frames improve (slower; see docs/fitting.md)")
+    p.add_argument("--bev-range", choices=["camera", "init"], default="camera",
+                   help="bird's-eye range of the result: from the fitted camera (near edge "
+                        "at the image's bottom row, far edge where a 3 m dash still spans "
+                        "4 rows; default) or the starting checkpoint's")
 
 
 def _init_checkpoint(spec: str):
@@ -78,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
     from training.dataset import load_frames, render_frames
-    from training.fit import FitConfig
+    from training.fit import FitConfig, candidate_thresholds
     from training.report import plot_loss_curves, write_report
 
     # fitting works on many small tensors: one thread avoids synchronisation costs that
@@ -94,6 +104,16 @@ def run(args: argparse.Namespace) -> int:
         for path in _output_paths(out):  # before the fit, not after it
             check_output_file(path)
         init = _init_checkpoint(args.init)
+        cfg = FitConfig(steps=args.steps, seed=args.seed,
+                        fit_thresholds=not args.geometry_only,
+                        fit_geometry=not args.thresholds_only,
+                        select_bands=args.select_bands, bev_range=args.bev_range,
+                        tune_detection=args.tune_detection)
+        # the frames' feature planes: every candidate band's when the bands are fitted
+        features_for = init
+        if cfg.select_bands:
+            features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
+                init.thresholds, cfg.candidate_bands))
         if args.render:
             data = f"synthetic {args.render} seed {args.seed} ({args.conditions or 'clear'})"
             sets = (args.conditions or "").split(";")
@@ -102,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
             for k, cond in enumerate(sets):
                 count = n // len(sets) + (1 if k < n % len(sets) else 0)
                 cond = None if cond.strip() in ("", "clear") else cond
-                frames += render_frames(args.render, count, args.seed + k, init, cond)
+                frames += render_frames(args.render, count, args.seed + k, features_for, cond)
         else:
             data = Path(args.data)
             if args.format != "synthetic":
@@ -112,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
                                      f"{len(labelled)} labelled frames")
                 h, w = read_image(labelled[args.skip].image_path).shape[:2]
                 init = adapt_to_image_size(init, (w, h))
-            frames = load_frames(data, args.format, init, args.frames, args.skip,
+                features_for = adapt_to_image_size(features_for, (w, h))
+            frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                                  args.lane_width_m)
         if not _usable(frames):
             raise InputError(f"{data}: no frame carries a usable label (every lane mask is "
@@ -121,8 +142,6 @@ def run(args: argparse.Namespace) -> int:
     except (InputError, CheckpointError, ValueError, IndexError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    cfg = FitConfig(steps=args.steps, seed=args.seed,
-                    fit_thresholds=not args.geometry_only, fit_geometry=not args.thresholds_only)
     print(f"fitting {init.name} to {len(frames)} frames of {data} ({args.steps} steps)")
     try:
         result = _fit(args, init, frames, data, cfg)
@@ -132,14 +151,14 @@ def run(args: argparse.Namespace) -> int:
     ckpt = result.checkpoint
     ckpt.name = args.name or out.stem
     ckpt.notes = f"fitted from {args.init} on {len(frames)} frames of {data}, {args.steps} steps"
-    rescued = _save_or_rescue(ckpt, out)
-    if rescued is not None:
+    if _save_or_rescue(ckpt, out) is not None:
         return 1
     stem = out.with_suffix("")
     report = {"checkpoint": str(out), "data": str(data),
               "format": "synthetic" if args.render else args.format,
               "init": args.init, "frames": [f.source for f in frames],
               "seconds": round(result.seconds, 2), "config": dataclasses.asdict(cfg),
+              "band_selection": result.selection, "detection_tuning": result.detection,
               "before": result.before, "after": result.after,
               "loss": {k: [round(v, 6) for v in vals] for k, vals in result.history.items()}}
     write_report(f"{stem}.report.json", report)
@@ -152,17 +171,23 @@ def run(args: argparse.Namespace) -> int:
 
 def _fit(args, init, frames, data, cfg):
     from training.dataset import load_frames
-    from training.fit import fit
+    from training.fit import candidate_thresholds, fit
 
     if not args.render and args.format != "synthetic" and cfg.fit_geometry and \
             cfg.fit_thresholds:
         # a new real camera: the start's geometry may be far off, and the pixels that count
         # for the thresholds are those the bird's-eye view sees. So the geometry first (the
         # labelled polylines alone), then the thresholds over the view it gives.
-        stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0))
+        stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0,
+                                                      select_bands=False,
+                                                      tune_detection=False))
         before = stage.before
         init = stage.checkpoint
-        frames = load_frames(data, args.format, init, args.frames, args.skip,
+        features_for = init
+        if cfg.select_bands:
+            features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
+                init.thresholds, cfg.candidate_bands))
+        frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                              args.lane_width_m)
         result = fit(init, frames, dataclasses.replace(cfg, fit_geometry=False))
         result.before = before
