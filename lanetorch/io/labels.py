@@ -308,7 +308,7 @@ def kitti_area_masks(mask_png: str | Path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(mask_png)
     if not path.is_file():
         raise InputError(f"{path}: KITTI road mask is missing")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    bgr = imread(path, cv2.IMREAD_COLOR)
     if bgr is None:
         raise InputError(f"{path}: cannot decode KITTI road mask")
     r, g, b = bgr[..., 2], bgr[..., 1], bgr[..., 0]
