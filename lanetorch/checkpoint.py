@@ -39,12 +39,9 @@ from typing import Any
 import numpy as np
 
 from lanetorch.errors import InputError
+from lanetorch.presets import PRESET_DIRS, preset_names, preset_path  # noqa: F401 (re-exported)
 
 FORMAT = "lanetorch-checkpoint/1"
-PRESET_DIRS = (
-    Path(__file__).resolve().parent / "presets",
-    Path(__file__).resolve().parent.parent / "checkpoints",
-)
 # no checkpoint is near this; a bigger file is something else (a video renamed .json)
 MAX_FILE_BYTES = 16 * 2**20
 # sizes: a real camera's frames, and bird's-eye views whose masks fit in memory
@@ -577,23 +574,12 @@ def load(path: str | Path) -> Checkpoint:
     return from_json(data, source=str(path))
 
 
-def preset_names() -> list[str]:
-    names = set()
-    for d in PRESET_DIRS:
-        if d.is_dir():
-            # the fits' reports (NAME.report.json) sit beside them and are not checkpoints
-            names.update(p.stem for p in d.glob("*.json") if "." not in p.stem)
-    return sorted(names)
-
-
 def load_preset(name: str) -> Checkpoint:
-    """Load a shipped checkpoint by name (``highway``, ``gem``, ...)."""
-    if name in preset_names():
-        for d in PRESET_DIRS:
-            p = d / f"{name}.json"
-            if p.is_file():
-                return load(p)
-    raise CheckpointError(f"unknown preset {name!r}; available: {', '.join(preset_names())}")
+    """Load a shipped checkpoint by name (``highway``, ``gem``, ...; :func:`preset_names`)."""
+    path = preset_path(name)
+    if path is None:
+        raise CheckpointError(f"unknown preset {name!r}; available: {', '.join(preset_names())}")
+    return load(path)
 
 
 def from_camera(name: str, image_size: tuple[int, int], bev_size: tuple[int, int],

@@ -125,6 +125,22 @@ def _drop_marker(out_dir: Path) -> None:
         (out_dir / DONE_MARKER).unlink()
 
 
+def _note_failure(failures, bar, index: int, name: str, record: dict) -> None:
+    """Feed one frame to the run's :class:`~lanetorch.output.failures.FailureLog` (None:
+    no failure lines); a stretch of frames without lanes that ends is printed above the
+    progress bar."""
+    if failures is None:
+        return
+    line = failures.add(index, name, bool(record.get("detected")), record.get("reason", ""))
+    if line:
+        bar.write(line)
+
+
+def _close_failures(failures, bar) -> None:
+    if failures is not None and (line := failures.close()):
+        bar.write(line)  # a stretch does not run on into the next input
+
+
 def _batches(items: Iterable, size: int) -> Iterator[list]:
     batch: list = []
     for item in items:
@@ -139,7 +155,7 @@ def _batches(items: Iterable, size: int) -> Iterator[list]:
 # ------------------------------------------------------------------------------ videos
 
 def process_video(det, video: Path, out_dir: Path, opts: FrameOptions,
-                  show_progress: bool | None = None) -> BagResult:
+                  show_progress: bool | None = None, failures=None) -> BagResult:
     """One video into ``out_dir``; never raises for a bad video or a failed write."""
     start = time.perf_counter()
     key = options_key(opts)
@@ -179,9 +195,12 @@ def process_video(det, video: Path, out_dir: Path, opts: FrameOptions,
                     lanes.write(json.dumps(rec) + "\n")
                     ann.write(r.annotated_bgr)
                     bev.write(r.birdseye_bgr)
+                    _note_failure(failures, bar, frames, f"{video.name} frame {frames}",
+                                  r.record)
                     detected += int(r.detected)
                     frames += 1
                 bar.update(len(batch))
+            _close_failures(failures, bar)
     except Exception as exc:  # a bad video, or its outputs cannot be written
         if created:
             with contextlib.suppress(OSError):
@@ -280,7 +299,7 @@ class _Journal:
 
 def process_images(det, images: list[tuple[Path, str]], out: Path, opts: FrameOptions,
                    on_result: Callable[[BagResult], None] | None = None,
-                   show_progress: bool | None = None) -> list[BagResult]:
+                   show_progress: bool | None = None, failures=None) -> list[BagResult]:
     """Each image of ``images`` ((path, output name), in order) on its own; returns one
     result per image and writes ``out/lanes.jsonl`` with the records of those done."""
     on_result = on_result or (lambda r: None)
@@ -296,13 +315,14 @@ def process_images(det, images: list[tuple[Path, str]], out: Path, opts: FrameOp
     records: dict[str, dict] = {}
     output_failures = 0
     with Progress(len(images), "detect images", enabled=show_progress) as bar:
-        for path, name in images:
+        for index, (path, name) in enumerate(images):
             start = time.perf_counter()
             if output_failures >= MAX_OUTPUT_FAILURES_IN_A_ROW:
                 result = _failed_result(str(path), str(out), f"{path}: not processed: "
                                         "the outputs before it could not be written", start)
                 results.append(result)
                 on_result(result)
+                bar.update()
                 continue
             try:
                 signature = file_signature(path)
@@ -310,12 +330,13 @@ def process_images(det, images: list[tuple[Path, str]], out: Path, opts: FrameOp
                 if entry is not None:
                     records[name] = entry["record"]
                     rec = entry["record"]
+                    _note_failure(failures, bar, index, path.name, rec)
                     result = BagResult(str(path), str(out), "skipped", 1,
                                        int(bool(rec.get("detected"))), 0.0)
                 else:
                     bgr, notes = _read(path)
                     for note in notes:
-                        _say(f"warning: {note}")
+                        bar.write(f"warning: {note}")
                     det.reset()  # separate pictures: no tracking from one to the next
                     r = det.process([bgr], [str(path)])[0]
                     for folder, picture in (("annotated", r.annotated_bgr),
@@ -327,6 +348,7 @@ def process_images(det, images: list[tuple[Path, str]], out: Path, opts: FrameOp
                     journal.add({"name": name, "source": str(path), "signature": signature,
                                  "record": rec})
                     records[name] = rec
+                    _note_failure(failures, bar, index, path.name, rec)
                     output_failures = 0
                     result = BagResult(str(path), str(out), "ok", 1, int(r.detected),
                                        time.perf_counter() - start)
@@ -337,9 +359,12 @@ def process_images(det, images: list[tuple[Path, str]], out: Path, opts: FrameOp
                 if str(path) not in message:
                     message = f"{path}: {message}"
                 result = _failed_result(str(path), str(out), message, start)
+            if result.status == "failed":
+                bar.write(f"[failed] {result.error}")  # above the progress bar
             results.append(result)
             on_result(result)
             bar.update()
+        _close_failures(failures, bar)
     names = [name for _, name in images]
     _write_lanes(out, [records[n] for n in names if n in records],
                  [i for i, n in enumerate(names) if n in records])
@@ -360,7 +385,8 @@ def _write_lanes(out: Path, records: list[dict], indices: list[int]) -> None:
 # ---------------------------------------------------------------------------- sequence
 
 def process_sequence(det, images: list[tuple[Path, str]], out: Path, opts: FrameOptions,
-                     show_progress: bool | None = None) -> tuple[BagResult, list[BagResult]]:
+                     show_progress: bool | None = None, failures=None
+                     ) -> tuple[BagResult, list[BagResult]]:
     """The images as one drive (tracking across frames, two videos); returns the
     sequence's result and one failed result per frame left out."""
     start = time.perf_counter()
@@ -420,9 +446,11 @@ def process_sequence(det, images: list[tuple[Path, str]], out: Path, opts: Frame
                     bev.write(r.birdseye_bgr)
                     lanes.write(json.dumps(full_record(frames, f.source, None, r.record))
                                 + "\n")
+                    _note_failure(failures, bar, frames, Path(f.source).name, r.record)
                     detected += int(r.detected)
                     frames += 1
                 bar.update(len(batch))
+            _close_failures(failures, bar)
             if frames == 0:
                 raise InputError(f"{label}: no frame could be read")
     except Exception as exc:

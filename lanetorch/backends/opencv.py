@@ -34,7 +34,7 @@ import numpy as np
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.geometry.perspective import source_positions
 from lanetorch.threshold.edge import edge_strength_np
-from lanetorch.threshold.gradient import mean_window, step_gain
+from lanetorch.threshold.gradient_scale import mean_window, step_gain
 from lanetorch.threshold.marking import checkpoint_windows, marking_strength_np
 from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
 from lanetorch.threshold.roi import roi_mask_u8

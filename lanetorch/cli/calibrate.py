@@ -7,9 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from lanetorch.conditioning.calibration import SizeMismatchWarning, calibrate
 from lanetorch.errors import InputError
-from lanetorch.io.frames import IMAGE_EXTENSIONS
 
 HELP = ("calibrate a camera from chessboard photos (OpenCV); writes camera_matrix, "
         "dist_coeffs, image_size and the RMS reprojection error as JSON")
@@ -38,8 +36,11 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # OpenCV is loaded here, not for --help
+    from lanetorch.conditioning.calibration import SizeMismatchWarning, calibrate
     from lanetorch.io.atomic import check_output_file
     from lanetorch.io.frames import read_image
+    from lanetorch.io.inputs import IMAGE_EXTENSIONS
 
     check_output_file(args.out)
     root = Path(args.images)

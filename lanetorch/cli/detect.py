@@ -18,44 +18,53 @@ from pathlib import Path
 
 from lanetorch.cli import types
 from lanetorch.cli.common import add_checkpoint_arguments, checkpoint_from_args
-from lanetorch.io.rosbag import DEFAULT_TOPIC
+
+# OpenCV, torch and rosbags are imported where they are used: `lanetorch detect --help`
+# must not load them
 
 HELP = "detect lanes in images, image folders, videos and ROS bags"
+DEFAULT_TOPIC = "camera/image_raw"  # lanetorch.io.rosbag.DEFAULT_TOPIC (tested equal)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+",
-                   help="images, folders of images, videos, ROS1 .bag files, ROS2 bag folders")
+                   help="images, folders (their images, videos and bags), videos, ROS1 .bag "
+                   "files, ROS2 bag folders")
     add_checkpoint_arguments(p)
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: lanes.jsonl, annotated/ and birdseye/ pictures or "
+                   "videos (several videos or bags: one folder each)")
     # Memory grows with the batch (about 55 MB per 1242x375 frame on CPU); 4 keeps a
     # detect run on such frames well under 1 GiB, and larger batches are not faster on CPU.
-    p.add_argument("--batch-size", type=types.BATCH_SIZE, default=4,
+    p.add_argument("--batch-size", type=types.BATCH_SIZE, default=4, metavar="N",
                    help="frames per tensor batch, 1 to 256 (default 4; memory grows with it)")
     p.add_argument("--backend", choices=["torch", "opencv"], default="opencv",
-                   help="opencv (default, fastest) or torch (the tensor ops in hard mode); "
-                   "both give the same masks")
+                   help="opencv (the default, fastest) or torch (the tensor ops in hard "
+                   "mode); both give the same masks")
     p.add_argument("--resize", action="store_true",
-                   help="resize frames of another size to the checkpoint's image_size")
+                   help="resize frames of another size to the checkpoint's image_size "
+                   "(lanes.jsonl points stay in the input's pixels). It does not make a preset "
+                   "fit another camera: the bird's-eye geometry is the preset's camera's")
     p.add_argument("--sequence", action="store_true",
                    help="treat the images as one sequence, in name order: temporal tracking "
                    "across them, and annotated.mp4 / birdseye.mp4 as for a video")
-    p.add_argument("--calibration", help="calibration JSON from `lanetorch calibrate`: "
-                   "undistort frames first")
-    p.add_argument("--fps", type=types.FPS, default=None, help="frame rate of output videos, "
-                   "0.1 to 1000 (default: the video's, or for a bag the rate of its header "
-                   "stamps)")
+    p.add_argument("--calibration", metavar="JSON",
+                   help="calibration JSON from `lanetorch calibrate`: undistort frames first")
+    p.add_argument("--fps", type=types.FPS, default=None, metavar="HZ",
+                   help="frame rate of output videos, 0.1 to 1000 (default: the video's, or "
+                   "for a bag the rate of its header stamps; 10 for an image --sequence)")
     p.add_argument("--force", action="store_true",
-                   help="redo inputs whose outputs are already finished")
+                   help="redo inputs whose outputs are already finished (an unchanged "
+                   "input is otherwise skipped)")
     bags = p.add_argument_group("ROS bags")
-    bags.add_argument("--topic", default=DEFAULT_TOPIC,
+    bags.add_argument("--topic", default=DEFAULT_TOPIC, metavar="TOPIC",
                       help=f"image topic, leading slash optional (default {DEFAULT_TOPIC})")
-    bags.add_argument("--workers", type=types.WORKERS, default=1,
+    bags.add_argument("--workers", type=types.WORKERS, default=1, metavar="N",
                       help="bags processed in parallel processes (default 1)")
     bags.add_argument("--ray", metavar="auto|ADDRESS", default=None,
                       help="run one Ray task per bag: 'auto' joins the running cluster or "
                       "starts a local one; ADDRESS joins that cluster (needs lanetorch[ray])")
-    bags.add_argument("--summary-json", default=None,
+    bags.add_argument("--summary-json", default=None, metavar="FILE",
                       help="also write the per-input summary as JSON to this file")
 
 
@@ -141,6 +150,7 @@ def detect(args: argparse.Namespace) -> int:
     images_named = [(p, n) for p, n in images_named if p not in clobbered]
     images = [p for p, _ in images_named]
     rows: list[tuple[str, BagResult]] = []
+    failures = None  # frames without lanes (images and videos): lanetorch.output.failures
 
     bag_jobs = []
     bag_options = BagOptions(ckpt, topic=args.topic, batch_size=args.batch_size,
@@ -169,8 +179,13 @@ def detect(args: argparse.Namespace) -> int:
         if args.calibration:
             from lanetorch.conditioning.calibration import Undistorter
             undistort = Undistorter.from_file(args.calibration).apply
+        from lanetorch.output.failures import FailureLog
+
+        # quiet: the failure lines come from `failures`, one per stretch, with frame and
+        # reason
         det = LaneDetector(ckpt, backend=args.backend, resize=args.resize,
                            undistort=undistort, quiet=True)
+        failures = FailureLog()
         opts = FrameOptions(ckpt, backend=args.backend, resize=args.resize,
                             calibration=args.calibration, fps=args.fps,
                             batch_size=args.batch_size, force=args.force)
@@ -178,12 +193,12 @@ def detect(args: argparse.Namespace) -> int:
             named = list(images_named)
             if args.sequence:
                 named.sort(key=lambda item: item[1])  # one drive, in name order
-                result, failures = process_sequence(det, named, out, opts)
+                result, left_out = process_sequence(det, named, out, opts, failures=failures)
                 _report(result)
                 rows.append((f"{len(images)} images (sequence)", result))
-                rows += [(Path(f.bag).name, f) for f in failures]
+                rows += [(Path(f.bag).name, f) for f in left_out]
             else:
-                results = process_images(det, named, out, opts, on_result=_report_failed)
+                results = process_images(det, named, out, opts, failures=failures)
                 done = [r for r in results if r.status != "failed"]
                 if done:  # one row for the images done, one per image that failed
                     rows.append((f"{len(done)} images", _images_row(done, out)))
@@ -191,7 +206,8 @@ def detect(args: argparse.Namespace) -> int:
                          for r in results if r.status == "failed"]
         for i, name in zip(folders, folder_names, strict=True):
             if i.kind == "video":
-                r = process_video(det, i.path, out / name if name else out, opts)
+                r = process_video(det, i.path, out / name if name else out, opts,
+                                  failures=failures)
                 if len(folders) > 1 or images or r.status != "ok":
                     _report(r)
                 rows.append((name or i.path.name, r))
@@ -209,6 +225,8 @@ def detect(args: argparse.Namespace) -> int:
         frames, detected = sum(r.frames for r in ok), sum(r.detected for r in ok)
         print(f"{frames} frames, lanes detected in {detected} "
               f"({100.0 * detected / max(frames, 1):.1f} %); wrote {out}")
+        if failures is not None and (summary := failures.summary(frames)):
+            print(summary)
     if args.summary_json:
         from lanetorch.io.atomic import atomic_write_text
         atomic_write_text(args.summary_json, json.dumps([asdict(r) for r in results],
@@ -230,11 +248,6 @@ def _overwrites_an_input(planned: dict[Path, list[Path]], inputs: list[Path]
                 hit[source] = other
                 break
     return hit
-
-
-def _report_failed(r) -> None:
-    if r.status == "failed":
-        _say(f"[failed] {r.error}")
 
 
 def _images_row(done, out: Path):

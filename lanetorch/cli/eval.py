@@ -15,17 +15,12 @@ from pathlib import Path
 
 from lanetorch.cli import types
 from lanetorch.errors import InputError
-from lanetorch.evaluation.evaluate import (
-    evaluate,
-    pair_records,
-    read_predictions,
-    scale_records,
-)
-from lanetorch.evaluation.worst_frames import worst_frames_image
 from lanetorch.io.atomic import atomic_path, atomic_write_text, prepare_output_folder
-from lanetorch.io.image_files import imwrite
-from lanetorch.io.labels import FORMATS, read_labels
 from lanetorch.io.progress import Progress
+
+# lanetorch.io.labels.FORMATS (tested equal); the readers load OpenCV, so they are
+# imported in run(): `lanetorch eval --help` must not load it
+FORMATS = ("culane", "tusimple-masks", "tusimple-json", "kitti-road", "synthetic")
 
 HELP = ("score lane predictions (lanes.jsonl) against CULane / TuSimple / KITTI road / "
         "synthetic labels")
@@ -38,19 +33,20 @@ def add_arguments(p) -> None:
                         "gt_instance_image/), a TuSimple label .json, a KITTI road folder "
                         "(training/image_2, training/gt_image_2) or a synthetic folder")
     p.add_argument("--format", required=True, choices=FORMATS, help="label format")
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default: an 'eval' folder beside --pred)")
-    p.add_argument("--worst", type=types.WORST_FRAMES, default=6,
-                   help="frames in the worst-frames picture (0: none)")
+    p.add_argument("--worst", type=types.WORST_FRAMES, default=6, metavar="N",
+                   help="frames in the worst-frames picture (0: no picture)")
     p.add_argument("--only-predicted", action="store_true",
                    help="score only the labelled frames that have a prediction record "
                         "(when detect ran on a subset)")
-    p.add_argument("--tile-width", type=types.TILE_WIDTH_PX, default=640,
+    p.add_argument("--tile-width", type=types.TILE_WIDTH_PX, default=640, metavar="PX",
                    help="width in pixels of each frame in the worst-frames picture")
     p.add_argument("--pred-size", default=None, metavar="WxH",
-                   help="pixel grid of the predicted points when it differs from the labelled "
-                        "images (detect --resize writes points at the checkpoint's image "
-                        "size, e.g. 1242x375); they are scaled to each image")
+                   help="only when detect ran on resized copies of the labelled images: "
+                        "the size of those copies; the points are scaled from it to each "
+                        "labelled image. Not for detect --resize, whose points are already "
+                        "in the input images' pixels")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -90,6 +86,16 @@ def _table(summary: dict) -> str:
 
 
 def run(args) -> int:
+    from lanetorch.evaluation.evaluate import (
+        evaluate,
+        pair_records,
+        read_predictions,
+        scale_records,
+    )
+    from lanetorch.evaluation.worst_frames import worst_frames_image
+    from lanetorch.io.image_files import imwrite
+    from lanetorch.io.labels import read_labels
+
     try:
         frames = read_labels(args.labels, args.format)
         records = read_predictions(args.pred)

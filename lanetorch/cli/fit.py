@@ -9,7 +9,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-from lanetorch.checkpoint import CheckpointError, load, load_preset
 from lanetorch.cli import types
 from lanetorch.errors import InputError, describe_error
 
@@ -18,24 +17,36 @@ HELP = "fit thresholds and bird's-eye geometry to labelled frames"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", help="folder of labelled frames (with --format)")
+    src.add_argument("--data", metavar="DIR", help="folder of labelled frames (with --format)")
     src.add_argument("--render", choices=["highway", "gem"],
                      help="render --frames synthetic frames of this scenario in memory")
     p.add_argument("--format", choices=["synthetic", "culane", "tusimple-masks", "kitti-road"],
-                   default="synthetic")
-    p.add_argument("--conditions", default=None,
+                   default="synthetic",
+                   help="label format of --data: a `lanetorch synth` folder, CULane "
+                   ".lines.txt files, TuSimple instance masks, or the KITTI road layout "
+                   "(training/image_2 + gt_image_2 ego-lane masks)")
+    p.add_argument("--conditions", default=None, metavar="SETS",
                    help="with --render: generator conditions, e.g. shadow:0.5,worn; several "
                    "sets separated by ';' split the frames between them (one drive each; "
                    "'clear' is none)")
-    p.add_argument("--init", required=True, help="starting checkpoint: a preset name or a file")
-    p.add_argument("--out", required=True, help="checkpoint JSON to write")
-    p.add_argument("--steps", type=types.STEPS, default=300)
-    p.add_argument("--frames", type=types.FIT_FRAMES, default=None,
-                   help="use the first K frames")
-    p.add_argument("--skip", type=types.SKIP, default=0, help="skip this many frames first")
-    p.add_argument("--seed", type=types.SEED, default=0)
-    p.add_argument("--lane-width-m", type=types.LANE_WIDTH_M, default=3.6,
-                   help="lane width assumed where labels carry none (real data), 1 to 10 m")
+    p.add_argument("--init", default=None, metavar="PRESET|FILE",
+                   help="starting checkpoint: a preset name or a file (default: the hand-set "
+                   "start that fits the data: the --render scenario's or the synthetic "
+                   "folder's, else the one made for the frames' size, else culane-handset "
+                   "moved to that size; the choice is printed)")
+    p.add_argument("--out", required=True, metavar="JSON",
+                   help="checkpoint JSON to write; the report (.report.json) and the "
+                   "loss-curve picture (.loss.png) go beside it")
+    p.add_argument("--steps", type=types.STEPS, default=300, metavar="N",
+                   help="optimisation steps")
+    p.add_argument("--frames", type=types.FIT_FRAMES, default=None, metavar="K",
+                   help="use the first K frames (default: all; --render: 64)")
+    p.add_argument("--skip", type=types.SKIP, default=0, metavar="K",
+                   help="skip this many frames first")
+    p.add_argument("--seed", type=types.SEED, default=0,
+                   help="random seed of the rendered drives (--render) and of the fit")
+    p.add_argument("--lane-width-m", type=types.LANE_WIDTH_M, default=3.6, metavar="M",
+                   help="lane width assumed where labels carry none (real data)")
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
@@ -51,6 +62,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _init_checkpoint(spec: str):
+    from lanetorch.checkpoint import load, load_preset
+
     path = Path(spec)
     return load(path) if path.suffix == ".json" or path.exists() else load_preset(spec)
 
@@ -81,9 +94,39 @@ def _usable(frames) -> bool:
     return any(bool(f.lane.any()) or f.ego is not None for f in frames)
 
 
+def _default_init(args: argparse.Namespace) -> tuple[str, str]:
+    """The start for a fit without --init, from the scenario or the frames' size."""
+    import json
+
+    from lanetorch.io.frames import read_image
+    from lanetorch.io.labels import read_labels
+    from training.handset import start_for
+
+    if args.render:
+        return start_for(scenario=args.render)
+    data = Path(args.data)
+    if args.format == "synthetic":
+        meta = data / "dataset.json"
+        try:
+            scenario = json.loads(meta.read_text()).get("scenario")
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{meta}: cannot read the scenario of the synthetic frames "
+                             f"({exc}); name a start with --init") from exc
+        if scenario in ("highway", "gem"):
+            return start_for(scenario=scenario)
+        raise InputError(f"{meta}: unknown scenario {scenario!r}; name a start with --init")
+    labelled = read_labels(data, args.format)
+    if args.skip >= len(labelled):
+        raise InputError(f"{data}: --skip {args.skip} leaves none of the {len(labelled)} "
+                         "labelled frames")
+    h, w = read_image(labelled[args.skip].image_path).shape[:2]
+    return start_for((w, h))
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from lanetorch.checkpoint import CheckpointError
     from lanetorch.io.frames import read_image
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
@@ -103,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
                              "to fit; give one of them")
         for path in _output_paths(out):  # before the fit, not after it
             check_output_file(path)
+        if args.init is None:
+            args.init, why = _default_init(args)
+            print(f"no --init given: starting from {args.init} ({why})")
         init = _init_checkpoint(args.init)
         cfg = FitConfig(steps=args.steps, seed=args.seed,
                         fit_thresholds=not args.geometry_only,

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 from lanetorch.errors import InputError, describe_error
-from lanetorch.io.rosbag import bag_info
 
 HELP = "show the topics, message types, counts, duration and image sizes of ROS bags"
 
@@ -60,6 +59,8 @@ def _bags(args_bags: list[str]) -> tuple[list[str], list[str]]:
 
 
 def run(args) -> int:
+    from lanetorch.io.rosbag import bag_info  # loads rosbags: not for --help
+
     bags, problems = _bags(args.bags)
     failed = len(problems)
     for problem in problems:

@@ -1,5 +1,5 @@
-"""Gradient threshold: Sobel on grey, scaled per frame to 0-255 (or relative to the local
-grey level), then a band.
+"""Gradient threshold: Sobel on grey (``kornia.filters.filter2d`` with OpenCV's kernels),
+scaled per frame to 0-255 or relative to the local grey level, then a band.
 
 Example:
     >>> import torch
@@ -13,46 +13,53 @@ from __future__ import annotations
 import functools
 
 import cv2
-import numpy as np
+import kornia
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from lanetorch.checkpoint import Thresholds
 from lanetorch.threshold.band import band
 from lanetorch.threshold.color import grey_255
+from lanetorch.threshold.gradient_scale import mean_window, step_gain
 
 _EPS = 1e-6
 
 
 @functools.lru_cache(maxsize=8)
-def _deriv_kernels(ksize: int) -> tuple[np.ndarray, np.ndarray]:
-    """(derivative, smoothing) 1-D kernels of OpenCV's Sobel of size ``ksize``."""
-    d, s = cv2.getDerivKernels(1, 0, ksize)
-    return d.ravel().astype(np.float32), s.ravel().astype(np.float32)
-
-
-def _separable(pad: torch.Tensor, along_x: np.ndarray, along_y: np.ndarray, h: int,
-               w: int) -> torch.Tensor:
-    """Sum of shifted slices of ``pad``: the separable filter ``along_y (x) along_x``.
-    Kernels of length 1 are centred in the padding. Slices beat ``conv2d`` for these tiny
-    integer kernels (5x faster on CPU, bit-identical)."""
-    ry, rx = (pad.shape[-2] - h) // 2, (pad.shape[-1] - w) // 2
-    oy, ox = ry - len(along_y) // 2, rx - len(along_x) // 2
-    rows = sum(float(kx) * pad[..., :, ox + i:ox + i + w]
-               for i, kx in enumerate(along_x) if kx)
-    return sum(float(ky) * rows[..., oy + j:oy + j + h, :] for j, ky in enumerate(along_y) if ky)
+def sobel_kernels(ksize: int) -> torch.Tensor:
+    """(2, k, k) float32: the x and y kernels of ``cv2.Sobel`` of size ``ksize`` (1, 3, 5
+    or 7; 1 is OpenCV's 3x1 / 1x3 derivative, centred in a 3x3). For 3 these are Kornia's
+    ``get_spatial_gradient_kernel2d("sobel", 1)``; Kornia has no larger first-order
+    Sobel, so those come from ``cv2.getDerivKernels``."""
+    if ksize == 3:
+        return kornia.filters.get_spatial_gradient_kernel2d("sobel", 1).to(torch.float32)
+    d, s = (torch.from_numpy(k.ravel()).to(torch.float32) for k in cv2.getDerivKernels(1, 0, ksize))
+    n = max(len(d), len(s))
+    d, s = (torch.nn.functional.pad(k, ((n - len(k)) // 2, (n - len(k)) // 2)) for k in (d, s))
+    # x derivative: derivative along columns, smoothing along rows (and vice versa for y)
+    return torch.stack([torch.outer(s, d), torch.outer(d, s)])
 
 
 def sobel_xy(grey: torch.Tensor, ksize: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sobel derivatives ``(gx, gy)`` of ``grey`` (B, 1, H, W), OpenCV's kernels and its
-    default ``BORDER_REFLECT_101`` border."""
-    d, s = _deriv_kernels(ksize)
-    r = max(len(d), len(s)) // 2
-    h, w = grey.shape[-2:]
-    pad = F.pad(grey, (r, r, r, r), mode="reflect")
-    # x derivative: derivative along columns, smoothing along rows (and vice versa for y)
-    return _separable(pad, d, s, h, w), _separable(pad, s, d, h, w)
+    """Sobel derivatives ``(gx, gy)``, each (B, 1, H, W), of ``grey`` (B, 1, H, W):
+    ``kornia.filters.filter2d`` with OpenCV's kernels and its default
+    ``BORDER_REFLECT_101`` border (Kornia's ``"reflect"``). On integer grey levels this is
+    ``cv2.Sobel`` bit for bit: every partial sum is an integer that float32 holds exactly.
+
+    Example:
+        >>> grey = torch.zeros(1, 1, 5, 5); grey[..., 3:] = 10.0
+        >>> gx, gy = sobel_xy(grey)
+        >>> gx[0, 0, 2].tolist(), float(gy.abs().max())
+        ([0.0, 0.0, 40.0, 40.0, 0.0], 0.0)
+    """
+    kernels = sobel_kernels(ksize)
+    b, _, h, w = grey.shape
+    # both derivatives in one grouped convolution: each frame twice, one kernel per copy
+    # (a batch of frames through one kernel runs several times slower on CPU)
+    pair = grey.expand(b, 2, h, w).reshape(2 * b, 1, h, w)
+    out = kornia.filters.filter2d(pair, kernels.repeat(b, 1, 1), border_type="reflect")
+    out = out.view(b, 2, h, w)
+    return out[:, :1], out[:, 1:]
 
 
 def scale_to_255(x: torch.Tensor, mode: str = "hard") -> torch.Tensor:
@@ -60,19 +67,6 @@ def scale_to_255(x: torch.Tensor, mode: str = "hard") -> torch.Tensor:
     peak = x.flatten(1).amax(dim=1).clamp_min(_EPS).view(-1, 1, 1, 1)
     scaled = 255.0 * x / peak
     return torch.floor(scaled) if mode == "hard" else scaled
-
-
-def step_gain(ksize: int) -> float:
-    """Sobel response to a sharp unit step: the positive weights of OpenCV's kernel (4 for
-    ksize 3), so that ``strength / step_gain`` is the step in grey levels."""
-    d, s = _deriv_kernels(ksize)
-    return float(d[d > 0].sum() * s.sum())
-
-
-def mean_window(ksize: int) -> int:
-    """Side (px) of the square over which the local grey level of a relative gradient is
-    taken: the Sobel kernel's support."""
-    return max(3, ksize)
 
 
 def scale_relative(strength: torch.Tensor, grey: torch.Tensor, ksize: int,
@@ -84,8 +78,9 @@ def scale_relative(strength: torch.Tensor, grey: torch.Tensor, ksize: int,
     backend, so both give the same levels."""
     k = mean_window(ksize)
     r = k // 2
-    total = F.avg_pool2d(F.pad(grey, (r, r, r, r), mode="reflect"), k, stride=1,
-                         divisor_override=1)
+    # exact integer sums (float32 holds them): Kornia's box_blur divides first
+    padded = torch.nn.functional.pad(grey, (r, r, r, r), mode="reflect")
+    total = torch.nn.functional.avg_pool2d(padded, k, stride=1, divisor_override=1)
     level = total.to(torch.float64) / float(k * k) + float(dark_offset)
     q = (100.0 / step_gain(ksize)) * strength.to(torch.float64) / level
     q = q.clamp(max=255.0).to(strength.dtype)

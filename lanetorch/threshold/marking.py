@@ -38,7 +38,6 @@ import numpy as np
 import torch
 
 from lanetorch.geometry.camera import front_sign
-from lanetorch.threshold.color import grey_255
 
 
 def lateral_px_per_m(image_to_bev: np.ndarray, metres_per_pixel: tuple[float, float],
@@ -164,6 +163,8 @@ def marking_strength(grey: torch.Tensor, groups, dark_offset: float,
 def marking_response(rgb: torch.Tensor, groups, dark_offset: float,
                      mode: str = "hard") -> torch.Tensor:
     """:func:`marking_strength` of the grey level of RGB (B, 3, H, W) in [0, 1]."""
+    from lanetorch.threshold.color import grey_255  # Kornia: not for the OpenCV path
+
     return marking_strength(grey_255(rgb, mode), groups, dark_offset, mode)
 
 
