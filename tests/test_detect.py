@@ -78,8 +78,9 @@ def test_another_size_is_a_clear_error_pointing_to_fit(tmp_path, capsys):
                        (1226, 370))
     png = tmp_path / "other.png"
     cv2.imwrite(str(png), frame)
+    # the input fails alone (exit 1, as a failed bag does), named with the two sizes
     assert main(["detect", str(png), "--preset", "highway", "--out",
-                 str(tmp_path / "o")]) == 2
+                 str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err
     assert "other.png" in err and "1226x370" in err and "1242x375" in err
     assert "lanetorch fit" in err and "--resize" in err
@@ -92,7 +93,7 @@ def test_another_size_is_a_clear_error_pointing_to_fit(tmp_path, capsys):
 def test_corrupt_image_is_named(tmp_path, capsys, content):
     bad = tmp_path / "broken.png"
     bad.write_bytes(content)
-    assert main(["detect", str(bad), "--preset", "gem", "--out", str(tmp_path / "o")]) == 2
+    assert main(["detect", str(bad), "--preset", "gem", "--out", str(tmp_path / "o")]) == 1
     assert "broken.png" in capsys.readouterr().err
     assert not (tmp_path / "o" / "lanes.jsonl").exists()
 

@@ -14,6 +14,7 @@ import importlib
 import sys
 
 from lanetorch import __version__
+from lanetorch.cli import errors
 
 DESCRIPTION = (
     "Camera lane detection for ROS cameras: gradient and colour thresholds, a bird's-eye "
@@ -98,6 +99,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
                            module.HELP[1:] + ".", epilog=f"More: {DOCS[name]}.",
                            formatter_class=HelpFormatter)
         module.add_arguments(p)
+        errors.add_debug_argument(p)
         p.set_defaults(_run=module.run)
     return parser
 
@@ -111,8 +113,5 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     args = parser.parse_args(argv)
-    try:
-        return int(args._run(args) or 0)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    # every error becomes one line (a traceback only with --debug): lanetorch/cli/errors.py
+    return errors.run_command(args)
