@@ -184,6 +184,9 @@ class LineFitParams:
     # of the view), the other is put this far from it (a kerb or parked cars bound many
     # urban lanes without paint); the record says which side was inferred. 0: off
     infer_width_m: float = field(default=0.0, metadata=bounds(0.0, 10.0))
+    # a lane base this close to the camera's centre line is not a lane line (the arrows
+    # painted in the middle of the lane the car is on); 0: off
+    centre_clear_m: float = field(default=0.0, metadata=bounds(0.0, 3.0))
 
 
 @dataclass

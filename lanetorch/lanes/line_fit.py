@@ -147,12 +147,14 @@ def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
 
 
 def _nearest_peaks(hist: np.ndarray, centre: int, side: int, min_share: float,
-                   count: int = 1, min_gap: int = 1) -> list[int]:
+                   count: int = 1, min_gap: int = 1, clear: int = 0) -> list[int]:
     """Columns of up to ``count`` local maxima on one side of ``centre`` (-1 left, +1
     right) that reach ``min_share`` of that side's highest peak, nearest the centre first
-    and at least ``min_gap`` columns apart (a plateau is one peak); [] if the side is
-    empty."""
+    and at least ``min_gap`` columns apart (a plateau is one peak), not within ``clear``
+    columns of the centre; [] if the side is empty."""
     part = hist[:centre][::-1] if side < 0 else hist[centre:]
+    part = part.copy()
+    part[:clear] = 0.0
     if len(part) == 0 or part.max() <= 0:
         return []
     floor = min_share * part.max()
@@ -170,9 +172,12 @@ def _nearest_peaks(hist: np.ndarray, centre: int, side: int, min_share: float,
 
 
 def base_candidates(binary: np.ndarray, smooth_px: int = 9, min_share: float = 1.0,
-                    count: int = 1, min_gap: int = 1) -> tuple[list[int], list[int]]:
+                    count: int = 1, min_gap: int = 1,
+                    clear: int = 0) -> tuple[list[int], list[int]]:
     """Candidate starting columns of the left and right ego lanes, nearest the centre
-    first, from the column histogram of the bottom half (see :func:`lane_bases`)."""
+    first, from the column histogram of the bottom half (see :func:`lane_bases`); peaks
+    within ``clear`` columns of the centre (the arrows painted in the middle of the lane
+    the car drives on) are not lane lines."""
     h, w = binary.shape
     mid = w // 2
     kernel = np.ones(max(1, smooth_px)) / max(1, smooth_px)
@@ -181,7 +186,7 @@ def base_candidates(binary: np.ndarray, smooth_px: int = 9, min_share: float = 1
         found: list[int] = []
         for rows in (binary[h // 2:], binary):
             hist = np.convolve(rows.sum(axis=0, dtype=np.float64), kernel, mode="same")
-            found = _nearest_peaks(hist, mid, side, min_share, count, min_gap)
+            found = _nearest_peaks(hist, mid, side, min_share, count, min_gap, clear)
             if found:
                 break
         sides.append(found or [mid // 2 if side < 0 else mid + mid // 2])

@@ -118,7 +118,8 @@ class LaneTracker:
         min_sep = 0.75 * p.lane_width_m[0] / self.mpp[0]
         lefts, rights = base_candidates(binary, min_share=p.base_peak_share,
                                         count=max(1, p.base_candidates),
-                                        min_gap=max(1, int(0.5 * min_sep)))
+                                        min_gap=max(1, int(0.5 * min_sep)),
+                                        clear=int(round(p.centre_clear_m / self.mpp[0])))
         pairs = sorted(((i, j) for i in range(len(lefts)) for j in range(len(rights))),
                        key=lambda ij: (ij[0] + ij[1], ij))
         pixels = lane_pixels(binary)
