@@ -418,8 +418,8 @@ class Fitter:
 
         scorer = DetectionScorer(ckpt, self.frames, self.names, self.cfg.detection_tol_m)
         planes = set(self.names)
-        allowed = self.cfg.candidate_bands if self.cfg.select_bands else tuple(BAND_RANGES)
-        candidates = tuple(n for n in BAND_RANGES if n in planes and n in allowed)
+        candidates = tuple(n for n in BAND_RANGES if n in planes and
+                           n in self.cfg.candidate_bands)
         tuned, head, trace = tune_for_detection(self.current_thresholds(), scorer, candidates)
         self.detection_trace = trace
         history["detection"] = [t[2] for t in trace]

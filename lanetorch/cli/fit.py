@@ -55,6 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bands", default=None, metavar="NAMES",
                    help="with --select-bands: the bands it may switch on or off, comma "
                         "separated (default: gradient,color,white_l,yellow_h,marking,edge)")
+    p.add_argument("--threshold-fit", choices=["pixels", "detection"], default="pixels",
+                   help="how the bands are fitted: the soft pixel loss (and with "
+                        "--tune-detection the detection stage after it), or the detection "
+                        "stage alone from the start's bands (real labels are too coarse for "
+                        "pixel losses: a start fitted on synthetic frames, refined by the "
+                        "lanes it finds)")
     p.add_argument("--tune-detection", action="store_true",
                    help="last, switch and move bands while the lanes found on the fit "
                         "frames improve (slower; see docs/fitting.md)")
@@ -62,6 +68,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="bird's-eye range of the result: from the fitted camera (near edge "
                         "at the image's bottom row, far edge where a 3 m dash still spans "
                         "4 rows; default) or the starting checkpoint's")
+
+
+def threshold_stage(cfg, how: str):
+    """The config of the thresholds-only stage: the soft pixel fit, or (``detection``) no
+    pixel stage at all, the detection stage alone from the start's bands."""
+    cfg = dataclasses.replace(cfg, fit_geometry=False)
+    if how == "detection":
+        cfg = dataclasses.replace(cfg, steps=0, coarse_step=0.0, select_bands=False,
+                                  tune_detection=True)
+    return cfg
 
 
 def _init_checkpoint(spec: str):
@@ -165,9 +181,11 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"--bands: unknown band(s) {', '.join(unknown) or '(none)'}; "
                                  f"choose from {', '.join(FitConfig().candidate_bands)}")
             cfg = dataclasses.replace(cfg, candidate_bands=names)
+        if args.threshold_fit == "detection":
+            cfg = dataclasses.replace(cfg, tune_detection=True)
         # the frames' feature planes: every candidate band's when the bands are fitted
         features_for = init
-        if cfg.select_bands:
+        if cfg.select_bands or cfg.tune_detection:
             features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
                 init.thresholds, cfg.candidate_bands))
         if args.render:
@@ -240,13 +258,17 @@ def _fit(args, init, frames, data, cfg):
         before = stage.before
         init = stage.checkpoint
         features_for = init
-        if cfg.select_bands:
+        if cfg.select_bands or cfg.tune_detection:
             features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
                 init.thresholds, cfg.candidate_bands))
         frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                              args.lane_width_m)
-        result = fit(init, frames, dataclasses.replace(cfg, fit_geometry=False))
+        result = fit(init, frames, threshold_stage(cfg, args.threshold_fit))
         result.before = before
     else:
+        if args.threshold_fit == "detection":
+            # the pose still descends; the bands stay where they start until the last stage
+            cfg = dataclasses.replace(cfg, coarse_step=0.0, select_bands=False,
+                                      lr_threshold=0.0)
         result = fit(init, frames, cfg)
     return result
