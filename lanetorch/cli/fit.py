@@ -146,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from lanetorch.checkpoint import CheckpointError
+    from lanetorch.geometry.bonnet import bonnet_top_rows, region_above
     from lanetorch.io.frames import read_image
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
@@ -207,6 +208,21 @@ def run(args: argparse.Namespace) -> int:
                 h, w = read_image(labelled[args.skip].image_path).shape[:2]
                 init = adapt_to_image_size(init, (w, h))
                 features_for = adapt_to_image_size(features_for, (w, h))
+                # the car's bonnet (and burnt-in text) is no road: out of the region of
+                # interest, and the bird's-eye view starts above it
+                chosen = labelled[args.skip:args.skip + args.frames if args.frames else None]
+                bonnet = bonnet_top_rows([read_image(f.image_path) for f in chosen
+                                          if f.image_size in (None, (w, h))])
+                roi = region_above(bonnet, (w, h),
+                                   top_row=float(init.roi[:, 1].min())
+                                   if init.roi is not None else 0.0)
+                if roi is not None:
+                    init = dataclasses.replace(init, roi=roi)
+                    features_for = dataclasses.replace(features_for, roi=roi)
+                    cfg = dataclasses.replace(cfg, hood_rows_px=int(h - bonnet[w // 2]))
+                    print(f"bonnet in view: rows {int(bonnet.min())}-{h - 1}, "
+                          f"{h - int(bonnet[w // 2])} rows at the centre; kept out of the "
+                          "region of interest")
             frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                                  args.lane_width_m)
         if not _usable(frames):
