@@ -101,12 +101,16 @@ def _rss_kib(field: str) -> int:
     return 0
 
 
-def peak_child(name: str, n_frames: int, batch_size: int) -> dict:
-    """(In a subprocess) the peak extra resident memory of one contestant's run."""
-    from lanetorch.checkpoint import load_preset
+def _checkpoint(spec: str):
+    from lanetorch.checkpoint import load, load_preset
 
+    return load(spec) if spec.endswith(".json") else load_preset(spec)
+
+
+def peak_child(name: str, n_frames: int, batch_size: int, spec: str = "highway") -> dict:
+    """(In a subprocess) the peak extra resident memory of one contestant's run."""
     frames = load_frames(n_frames)
-    ckpt = load_preset("highway")
+    ckpt = _checkpoint(spec)
     before = _rss_kib("VmRSS")
     try:
         Path("/proc/self/clear_refs").write_text("5")  # reset the peak to the current RSS
@@ -122,11 +126,13 @@ def peak_child(name: str, n_frames: int, batch_size: int) -> dict:
             "peak_rss_mib": round(peak / 1024, 1), "peak_reset": reset}
 
 
-def measure_peaks(names, n_frames: int, batch_size: int) -> dict[str, dict]:
+def measure_peaks(names, n_frames: int, batch_size: int,
+                  spec: str = "highway") -> dict[str, dict]:
     out = {}
     for name in names:
         res = subprocess.run([sys.executable, __file__, "--peak-child", name, "--frames",
-                              str(n_frames), "--batch-size", str(batch_size)],
+                              str(n_frames), "--batch-size", str(batch_size),
+                              "--checkpoint", spec],
                              capture_output=True, text=True, check=False)
         if res.returncode != 0:
             out[name] = {"error": res.stderr.strip().splitlines()[-1:]}
@@ -143,6 +149,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-torch", action="store_true", help="skip the (slow) torch backend")
     p.add_argument("--no-memory", action="store_true")
     p.add_argument("--json", help="also write the figures here")
+    p.add_argument("--checkpoint", default="highway",
+                   help="lanetorch's checkpoint: a preset name or a JSON file (highway)")
     p.add_argument("--peak-child", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
 
@@ -151,12 +159,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(THREADS)
     cv2.setNumThreads(THREADS)
     if a.peak_child:
-        print(json.dumps(peak_child(a.peak_child, a.frames, a.batch_size)))
+        print(json.dumps(peak_child(a.peak_child, a.frames, a.batch_size, a.checkpoint)))
         return 0
 
-    from lanetorch.checkpoint import load_preset
-
-    ckpt = load_preset("highway")
+    ckpt = _checkpoint(a.checkpoint)
     frames = load_frames(a.frames)
     torch_runs = {"lanetorch_torch", "torch_ops"}
     names = [n for n in CONTESTANTS + OPS if not (a.no_torch and n in torch_runs)]
@@ -191,7 +197,8 @@ def main(argv=None) -> int:
               "fps": {k: round(v, 2) for k, v in fps.items()},
               "ratios": {k: round(v, 3) for k, v in ratios.items()}}
     if not a.no_memory:
-        peaks = measure_peaks([n for n in CONTESTANTS if n in names], a.frames, a.batch_size)
+        peaks = measure_peaks([n for n in CONTESTANTS if n in names], a.frames, a.batch_size,
+                              a.checkpoint)
         for n, pk in peaks.items():
             if "error" in pk:
                 print(f"peak memory {n:20s} failed: {pk['error']}")

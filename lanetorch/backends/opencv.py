@@ -68,6 +68,7 @@ class OpenCVBackend:
         self._grad_lo = _ceil_f32(t.gradient.low)
         self._grad_hi = np.float32(np.floor(np.float32(t.gradient.high)) + 1)
         self._bev_len_px = bev_length_px(ckpt)
+        self._grey_cache: tuple[np.ndarray, np.ndarray] | None = None
         # relative gradient: step in percent of the local level (threshold/gradient.py)
         k = mean_window(t.sobel_kernel)
         self._box_area, self._relative_gain = k * k, 100.0 / step_gain(t.sobel_kernel)
@@ -130,14 +131,31 @@ class OpenCVBackend:
             return np.clip(np.round(f), 0, 255).astype(np.uint8)
         return bgr
 
-    def gradient_mask(self, bgr: np.ndarray) -> np.ndarray:
-        """Gradient band on the work window (uint8 0/1); the peak is over the whole frame."""
-        t = self.ckpt.thresholds
+    def _grey(self, bgr: np.ndarray) -> np.ndarray:
+        """Grey of the frame, converted once per frame however many bands ask for it."""
+        cached = self._grey_cache
+        if cached is not None and cached[0] is bgr:
+            return cached[1]
         grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        self._grey_cache = (bgr, grey)
+        return grey
+
+    def gradient_mask(self, bgr: np.ndarray) -> np.ndarray:
+        """Gradient band on the work window (uint8 0/1); the frame-max peak is over the
+        whole frame (a relative gradient needs only the window's rows and their
+        neighbours)."""
+        t = self.ckpt.thresholds
+        grey = self._grey(bgr)
         k = t.sobel_kernel
         depth = cv2.CV_16S if k <= _INT16_MAX_KSIZE else cv2.CV_32F
-        gx = cv2.Sobel(grey, depth, 1, 0, ksize=k, borderType=cv2.BORDER_REFLECT_101)
         x0, y0, x1, y1 = self._crop
+        if t.gradient_scale == "relative":
+            # rows of the window and a kernel's reach around it: the rows the window reads
+            r = mean_window(k) // 2
+            top = max(0, y0 - r)
+            grey = grey[top:min(grey.shape[0], y1 + r)]
+            y0, y1 = y0 - top, y1 - top
+        gx = cv2.Sobel(grey, depth, 1, 0, ksize=k, borderType=cv2.BORDER_REFLECT_101)
         if t.gradient_mode == "x":
             strength = np.abs(gx).astype(np.float32)
             gy = None
@@ -178,11 +196,11 @@ class OpenCVBackend:
         band on the work window (uint8 0/1)."""
         x0, y0, x1, y1 = self._crop
         t = self.ckpt.thresholds
-        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        grey = self._grey(bgr)
         strength = marking_strength_np if name == "marking" else edge_strength_np
-        q = strength(grey, self._metric_groups, t.dark_offset, rows=(y0, y1))[y0:y1, x0:x1]
-        # floor(float32(q)) in [low, high], as the torch op
-        q = np.floor(q.astype(np.float32))
+        q = strength(grey, self._metric_groups, t.dark_offset, rows=(y0, y1), cols=(x0, x1))
+        # floor(q) in [low, high], as the torch op
+        q = np.floor(q, out=q)
         b = getattr(t, name)
         lo, hi = _ceil_f32(b.low), np.float32(np.floor(np.float32(b.high)))
         return cv2.inRange(q, float(lo), float(hi)) >> 7
@@ -333,11 +351,14 @@ def _lab_b_255(bgr: np.ndarray) -> np.ndarray:
 
 def _relative_levels(strength: np.ndarray, box_sum: np.ndarray, gain: float, area: int,
                      dark_offset: float) -> np.ndarray:
-    """floor(float32(min(gain * s / (sum / area + offset), 255))) as float32, the torch
-    op's ``scale_relative`` step for step (float64, then float32, then floor)."""
-    level = box_sum.astype(np.float64) / float(area) + float(dark_offset)
-    q = np.minimum(gain * strength.astype(np.float64) / level, 255.0)
-    return np.floor(q.astype(np.float32))
+    """floor(min(gain * s / (sum / area + offset), 255)) in float32, the torch op's
+    ``scale_relative`` step for step."""
+    level = box_sum / np.float32(area)
+    level += np.float32(dark_offset)
+    q = np.float32(gain) * strength
+    q /= level
+    np.minimum(q, np.float32(255.0), out=q)
+    return np.floor(q, out=q)
 
 
 def _least_strength(peak: np.float32, level: np.float32) -> np.float32:

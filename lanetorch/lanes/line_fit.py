@@ -65,6 +65,28 @@ def lane_pixels(binary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 0])
 
 
+def polyfit2(ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """``np.polyfit(ys, xs, 2)`` (least squares ``x = a y^2 + b y + c``) from the 3x3 normal
+    equations in centred, scaled rows: the same fit, a fraction of the time (polyfit
+    builds a Vandermonde matrix and an SVD for three unknowns)."""
+    y = ys.astype(np.float64)
+    x = xs.astype(np.float64)
+    m = y.mean()
+    s = y.std() or 1.0
+    t = (y - m) / s
+    t2 = t * t
+    n = float(len(t))
+    st, st2, st3, st4 = t.sum(), t2.sum(), (t2 * t).sum(), (t2 * t2).sum()
+    A = np.array([[st4, st3, st2], [st3, st2, st], [st2, st, n]])
+    rhs = np.array([(t2 * x).sum(), (t * x).sum(), x.sum()])
+    p2, p1, p0 = np.linalg.solve(A, rhs)
+    # back from t = (y - m) / s to y
+    a = p2 / (s * s)
+    b = p1 / s - 2.0 * p2 * m / (s * s)
+    c = p2 * m * m / (s * s) - p1 * m / s + p0
+    return np.array([a, b, c])
+
+
 def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
          outlier_px: float = 0.0) -> LaneLine | None:
     """Parabola x(y) through the pixels; with ``outlier_px`` > 0 it is fitted again
@@ -74,12 +96,12 @@ def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
     if len(xs) < min_pixels or np.ptp(ys) < 10:
         return None
     try:
-        coeffs = np.polyfit(ys.astype(np.float64), xs.astype(np.float64), 2)
+        coeffs = polyfit2(ys, xs)
         if outlier_px > 0:
             keep = np.abs(np.polyval(coeffs, ys) - xs) <= outlier_px
             if keep.sum() >= min_pixels and np.ptp(ys[keep]) >= 10 and not keep.all():
                 xs, ys = xs[keep], ys[keep]
-                coeffs = np.polyfit(ys.astype(np.float64), xs.astype(np.float64), 2)
+                coeffs = polyfit2(ys, xs)
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not np.all(np.isfinite(coeffs)):
@@ -88,7 +110,8 @@ def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
 
 
 def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
-              slope_limit: float = 0.0, bin_px: float = 3.0) -> tuple[LaneLine, LaneLine | None]:
+              slope_limit: float = 0.0, bin_px: float = 3.0,
+              vote: bool = True) -> tuple[LaneLine, LaneLine | None]:
     """Both lanes fitted at once as parallel curves: one shape ``a y**2 + b y``, an offset
     each and a width that may change linearly with ``y`` by up to ``slope_limit`` px per
     row (a pitch error makes it so): ``x_l = a y^2 + b y + c``, ``x_r = x_l + w0 + w1 y``.
@@ -99,20 +122,28 @@ def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
     and width slope, each of the weaker lane's pixels voting for the offset it implies on
     a grid of slopes (bins of ``bin_px``); the best-supported (slope, offset) keeps the
     pixels within ``outlier_px`` of it, and all kept pixels are fitted jointly. Returns
-    the two lanes, left first; the weaker is None if fewer than 3 of its pixels agree."""
+    the two lanes, left first; the weaker is None if fewer than 3 of its pixels agree.
+    The lanes come in fitted (:func:`_fit`: their pixels are the first fit's inliers).
+    ``vote=False`` (a look-ahead, whose pixels lie near the last fit already) takes the
+    weaker lane's offset and slope from a least-squares line instead of the vote."""
     sides = [left, right]
     strong = 0 if len(left.xs) >= len(right.xs) else 1
     weak = 1 - strong
-    s_line = _fit(sides[strong].xs, sides[strong].ys, 3, outlier_px)
-    if s_line is None:
-        return left, right
+    s_line = sides[strong]
     a, b, _ = s_line.coeffs
     wx = sides[weak].xs.astype(np.float64)
     wy = sides[weak].ys.astype(np.float64)
     base = wx - (a * wy * wy + b * wy)
     tol = outlier_px if outlier_px > 0 else 2.0 * bin_px
     best = (-1, 0.0, 0.0)
-    slopes = np.linspace(-slope_limit, slope_limit, 9) if slope_limit > 0 else np.zeros(1)
+    if vote:
+        slopes = np.linspace(-slope_limit, slope_limit, 9) if slope_limit > 0 \
+            else np.zeros(1)
+    else:
+        slopes = []
+        w1 = float(np.clip(np.polyfit(wy, base, 1)[0], -slope_limit, slope_limit)) \
+            if slope_limit > 0 and np.ptp(wy) > 0 else 0.0
+        best = (0, float(np.median(base - w1 * wy)), w1)
     for w1 in slopes:
         r = base - w1 * wy
         lo = float(r.min())
@@ -302,5 +333,5 @@ def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams,
     if params.joint_fit and lines[0] is not None and lines[1] is not None:
         lines = list(joint_fit(lines[0], lines[1],
                                params.outlier_px * w / params.reference_bev_size[0],
-                               width_slope_px))
+                               width_slope_px, vote=False))
     return LineFit(lines[0], lines[1], [], "lookahead")

@@ -37,21 +37,26 @@ def _step(left, right, dark_offset: float, lib=np):
             ).clip(0.0, 255.0)
 
 
+def edge_windows(a: int, b: int, s: int) -> list[tuple[int, int]]:
+    """The edge filter's windows: left and right of the pixel (column offsets)."""
+    return [(-a - s, -a - 1), (a + 1, a + s)]
+
+
 def edge_strength_np(grey: np.ndarray, groups, dark_offset: float,
-                     rows: tuple[int, int] | None = None) -> np.ndarray:
-    """The filter on a (H, W) uint8 grey image: float64 (H, W) in [0, 255]."""
-    def combine(mean, a, b, s):
-        return _step(mean(-a - s, -a - 1), mean(a + 1, a + s), dark_offset)
-    return row_filter_np(grey, groups, combine, rows)
+                     rows: tuple[int, int] | None = None,
+                     cols: tuple[int, int] | None = None) -> np.ndarray:
+    """The filter on a (H, W) uint8 grey image: float32 in [0, 255] over the window
+    ``rows`` x ``cols`` (default the whole image)."""
+    return row_filter_np(grey, groups, edge_windows,
+                         lambda left, right: _step(left, right, dark_offset), rows, cols)
 
 
 def edge_strength(grey: torch.Tensor, groups, dark_offset: float,
                   mode: str = "hard") -> torch.Tensor:
     """The filter on grey (B, 1, H, W) on 0-255 -> (B, 1, H, W) in [0, 255]; hard mode
     floors, as the uint8 features do."""
-    def combine(mean, a, b, s):
-        return _step(mean(-a - s, -a - 1), mean(a + 1, a + s), dark_offset, torch)
-    out = row_filter(grey, groups, combine).to(grey.dtype)
+    out = row_filter(grey, groups, edge_windows,
+                     lambda left, right: _step(left, right, dark_offset, torch))
     return torch.floor(out) if mode == "hard" else out
 
 

@@ -74,15 +74,15 @@ def scale_relative(strength: torch.Tensor, grey: torch.Tensor, ksize: int,
     """``100 * step / (local grey + dark_offset)``, clipped to 255: the edge's step in
     percent of the level around it. ``grey`` (B, 1, H, W) on 0-255; the local level is the
     mean over :func:`mean_window` (reflect-101 border, as OpenCV's ``boxFilter``). Hard
-    mode floors; the sums are exact and the division is float64, as in the OpenCV
-    backend, so both give the same levels."""
+    mode floors; the sums are exact and the arithmetic float32, step for step as in the
+    OpenCV backend, so both give the same levels."""
     k = mean_window(ksize)
     r = k // 2
     # exact integer sums (float32 holds them): Kornia's box_blur divides first
     padded = torch.nn.functional.pad(grey, (r, r, r, r), mode="reflect")
     total = torch.nn.functional.avg_pool2d(padded, k, stride=1, divisor_override=1)
-    level = total.to(torch.float64) / float(k * k) + float(dark_offset)
-    q = (100.0 / step_gain(ksize)) * strength.to(torch.float64) / level
+    level = total.to(torch.float32) / float(k * k) + float(dark_offset)
+    q = (100.0 / step_gain(ksize)) * strength.to(torch.float32) / level
     q = q.clamp(max=255.0).to(strength.dtype)
     return torch.floor(q) if mode == "hard" else q
 

@@ -22,7 +22,7 @@ centre and the sides alike, so the contrast holds in it; so does a change of exp
 Why hand-written: Kornia and OpenCV filters have one kernel size per image, and this one
 changes with the row. Window sums come from integer prefix sums along each row (exact),
 for groups of rows that share their window sizes; the torch and OpenCV backends do the
-same integer arithmetic and the same float64 division, so their results are identical.
+same exact sums and the same float32 arithmetic, so their results are identical.
 
 Example:
     >>> import numpy as np
@@ -34,6 +34,7 @@ Example:
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 
@@ -86,43 +87,69 @@ def _contrast(c, left, right, dark_offset: float, lib=np):
     return (100.0 * (c - side) / (side + dark_offset)).clip(0.0, 255.0)
 
 
-def _window_np(P: np.ndarray, r: int, w: int, lo: int, hi: int) -> np.ndarray:
-    """Mean over ``[u + lo, u + hi]`` for every column ``u``, from the prefix sums ``P`` of
-    rows padded by ``r`` (offsets clipped to the padding)."""
-    lo, hi = max(lo, -r), min(hi, r)
-    return (P[:, r + hi + 1:r + hi + 1 + w] - P[:, r + lo:r + lo + w]) / float(hi - lo + 1)
+def _contrast_inplace(c: np.ndarray, left: np.ndarray, right: np.ndarray,
+                      dark_offset: float) -> np.ndarray:
+    """:func:`_contrast` for float32 arrays, overwriting them (the same float32 operations
+    in the same order, without temporaries)."""
+    side = np.maximum(left, right, out=left)
+    num = np.subtract(c, side, out=c)
+    num *= np.float32(100.0)
+    side += np.float32(dark_offset)
+    num /= side
+    return np.clip(num, 0.0, 255.0, out=num)
 
 
-def row_filter_np(grey: np.ndarray, groups, combine, rows: tuple[int, int] | None = None
-                  ) -> np.ndarray:
-    """Apply ``combine(mean, a, b, s)`` to every group of rows of a (H, W) uint8 image:
-    ``mean(lo, hi)`` is the (n, W) float64 mean over ``[u + lo, u + hi]`` of each pixel
-    ``u`` of the group's rows (reflect-101 border; exact integer sums). Returns float64
-    (H, W), 0 on rows outside the groups or ``rows`` (y0, y1)."""
+def row_filter_np(grey: np.ndarray, groups, windows, formula,
+                  rows: tuple[int, int] | None = None,
+                  cols: tuple[int, int] | None = None) -> np.ndarray:
+    """A filter of window means along the rows of a (H, W) uint8 image.
+
+    ``windows(a, b, s)`` gives the windows ``[(lo, hi), ...]`` of a group of rows (column
+    offsets from the pixel, inclusive); ``formula(*means)`` combines the (n, w) float32
+    means of the windows. Means are exact integer sums (reflect-101 border) divided once
+    in float32. Returns float32 for the window ``rows`` (y0, y1) x ``cols`` (x0, x1)
+    (default the whole image), 0 on rows outside the groups."""
     h, w = grey.shape
     y0, y1 = rows if rows is not None else (0, h)
-    out = np.zeros((h, w), np.float64)
+    x0, x1 = cols if cols is not None else (0, w)
     reach = max((g[3] + g[4] for g in groups), default=0)
     r = min(reach, w - 1)
-    for v0, v1, a, b, s in groups:
-        v0, v1 = max(v0, y0), min(v1, y1)
-        if v1 <= v0:
-            continue
-        band = grey[v0:v1]
-        if r > 0:
-            band = np.pad(band, ((0, 0), (r, r)), mode="reflect")
-        # prefix sums: P[:, k] = sum of the first k padded pixels (exact in int64)
-        P = np.zeros((v1 - v0, band.shape[1] + 1), np.int64)
-        np.cumsum(band, axis=1, out=P[:, 1:])
-        out[v0:v1] = combine(lambda lo, hi, P=P: _window_np(P, r, w, lo, hi), a, b, s)
+    live = [(max(v0, y0), min(v1, y1), a, b, s) for v0, v1, a, b, s in groups
+            if min(v1, y1) > max(v0, y0)]
+    if not live:
+        return np.zeros((y1 - y0, x1 - x0), np.float32)
+    r0, r1 = live[0][0], live[-1][1]
+    band = cv2.copyMakeBorder(grey[r0:r1], 0, 0, r, r, cv2.BORDER_REFLECT_101) if r else \
+        grey[r0:r1]
+    # prefix sums: P[:, k] = sum of the first k padded pixels (exact in int32)
+    P = np.zeros((r1 - r0, band.shape[1] + 1), np.int32)
+    np.cumsum(band, axis=1, dtype=np.int32, out=P[:, 1:])
+    n_win = len(windows(1, 2, 1))
+    sums = [np.zeros((r1 - r0, x1 - x0), np.int32) for _ in range(n_win)]
+    counts = [np.ones((r1 - r0, 1), np.float32) for _ in range(n_win)]
+    for v0, v1, a, b, s in live:
+        Pg = P[v0 - r0:v1 - r0]
+        for k, (lo, hi) in enumerate(windows(a, b, s)):
+            lo, hi = max(lo, -r), min(hi, r)
+            np.subtract(Pg[:, r + hi + 1 + x0:r + hi + 1 + x1], Pg[:, r + lo + x0:r + lo + x1],
+                        out=sums[k][v0 - r0:v1 - r0])
+            counts[k][v0 - r0:v1 - r0] = hi - lo + 1
+    means = []
+    for t, c in zip(sums, counts, strict=True):
+        m = t.astype(np.float32)
+        m /= c
+        means.append(m)
+    out = np.zeros((y1 - y0, x1 - x0), np.float32)
+    out[r0 - y0:r1 - y0] = formula(*means)
+    # rows between groups (none today: groups are contiguous) stay 0
     return out
 
 
-def row_filter(grey: torch.Tensor, groups, combine) -> torch.Tensor:
-    """:func:`row_filter_np` on (B, 1, H, W) float grey on 0-255 -> float64, in torch
-    (differentiable in ``grey``); the same sums and float64 arithmetic."""
+def row_filter(grey: torch.Tensor, groups, windows, formula) -> torch.Tensor:
+    """:func:`row_filter_np` on (B, 1, H, W) float grey on 0-255 -> float32, in torch
+    (differentiable in ``grey``); the same exact sums and float32 arithmetic."""
     w = grey.shape[-1]
-    out = torch.zeros_like(grey, dtype=torch.float64)
+    out = torch.zeros_like(grey, dtype=torch.float32)
     reach = max((g[3] + g[4] for g in groups), default=0)
     r = min(reach, w - 1)
     g64 = grey.to(torch.float64)
@@ -130,33 +157,36 @@ def row_filter(grey: torch.Tensor, groups, combine) -> torch.Tensor:
     P = torch.nn.functional.pad(torch.cumsum(padded, dim=-1), (1, 0))
     for v0, v1, a, b, s in groups:
         rows = P[..., v0:v1, :]
-
-        def mean(lo: int, hi: int, rows=rows) -> torch.Tensor:
+        means = []
+        for lo, hi in windows(a, b, s):
             lo, hi = max(lo, -r), min(hi, r)
-            return (rows[..., r + hi + 1:r + hi + 1 + w] - rows[..., r + lo:r + lo + w]) \
-                / float(hi - lo + 1)
-
-        out[..., v0:v1, :] = combine(mean, a, b, s)
+            total = rows[..., r + hi + 1:r + hi + 1 + w] - rows[..., r + lo:r + lo + w]
+            means.append(total.to(torch.float32) / float(hi - lo + 1))
+        out[..., v0:v1, :] = formula(*means)
     return out
 
 
+def marking_windows(a: int, b: int, s: int) -> list[tuple[int, int]]:
+    """The marking filter's windows: centre, left side, right side (column offsets)."""
+    return [(-a, a), (-b - s + 1, -b), (b, b + s - 1)]
+
+
 def marking_strength_np(grey: np.ndarray, groups, dark_offset: float,
-                        rows: tuple[int, int] | None = None) -> np.ndarray:
-    """The filter on a (H, W) uint8 grey image: float64 (H, W) in [0, 255], 0 on rows not
-    in ``groups``. ``rows`` (y0, y1): compute only those rows (others stay 0)."""
-    def combine(mean, a, b, s):
-        return _contrast(mean(-a, a), mean(-b - s + 1, -b), mean(b, b + s - 1), dark_offset)
-    return row_filter_np(grey, groups, combine, rows)
+                        rows: tuple[int, int] | None = None,
+                        cols: tuple[int, int] | None = None) -> np.ndarray:
+    """The filter on a (H, W) uint8 grey image: float32 in [0, 255] over the window
+    ``rows`` x ``cols`` (default the whole image), 0 on rows not in ``groups``."""
+    return row_filter_np(grey, groups, marking_windows,
+                         lambda c, left, right: _contrast_inplace(c, left, right, dark_offset),
+                         rows, cols)
 
 
 def marking_strength(grey: torch.Tensor, groups, dark_offset: float,
                      mode: str = "hard") -> torch.Tensor:
     """The filter on grey (B, 1, H, W) on 0-255 -> (B, 1, H, W) in [0, 255]; hard mode
     floors, as the uint8 features do. Differentiable in ``grey`` in soft mode."""
-    def combine(mean, a, b, s):
-        return _contrast(mean(-a, a), mean(-b - s + 1, -b), mean(b, b + s - 1), dark_offset,
-                         torch)
-    out = row_filter(grey, groups, combine).to(grey.dtype)
+    out = row_filter(grey, groups, marking_windows,
+                     lambda c, left, right: _contrast(c, left, right, dark_offset, torch))
     return torch.floor(out) if mode == "hard" else out
 
 
