@@ -4,7 +4,8 @@ Polylines come from the same road formula the renderer uses, projected with the 
 ground-to-image homography, and keep only what a viewer can see: inside the image, on a
 dash, wide enough to cover a pixel, not hidden by a vehicle or the bonnet, and with paint
 left after wear or snow. ``bev_coeffs_m`` fit the whole line (dash gaps included) over the
-bird's-eye view's range.
+bird's-eye view's range. A kerb (varied world) is labelled along its base line on the road,
+where the road surface ends, while its step stands at least a pixel high.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 from lanetorch.checkpoint import from_camera
 from synthetic_data.conditions import Effects
 from synthetic_data.renderer import FrameSpec, Rendered
-from synthetic_data.road import Marking, road_to_ground
+from synthetic_data.road import Kerb, Marking, road_normal, road_to_ground
 from synthetic_data.scenarios import Scenario
 
 STRAIGHT_RADIUS_M = 1e5      # the radius written for a straight road
@@ -27,10 +28,11 @@ def camera_record(scn: Scenario, spec: FrameSpec) -> dict[str, float]:
             "yaw": float(spec.yaw), "roll": float(spec.roll), "height_m": c.height_m}
 
 
-def _polyline(scn: Scenario, spec: FrameSpec, m: Marking, r: Rendered,
+def _polyline(scn: Scenario, spec: FrameSpec, m: Marking | Kerb, r: Rendered,
               effects: Effects) -> tuple[list[list[float]], list[float] | None]:
     c, bev, road = scn.camera, scn.bev, scn.road
     W, H = c.image_size
+    kerb = isinstance(m, Kerb)
     z_far = road.label_z_max_m or 1.5 * bev.z_far_m
     s = np.arange(0.0, z_far * 1.5 + 10.0, 0.1)
     x, z = road_to_ground(s, np.full_like(s, m.offset_m), spec.pose)
@@ -46,8 +48,17 @@ def _polyline(scn: Scenario, spec: FrameSpec, m: Marking, r: Rendered,
         px, py = p[0] / p[2], p[1] / p[2]
     bottom = H - 1 - c.hood_rows_px
     ok &= (px >= 0.5) & (px <= W - 1.5) & (py >= 0) & (py <= bottom)
-    ok &= m.width_m * c.fx / np.maximum(z, 1e-6) >= 1.5
-    if m.dashed:
+    if kerb:
+        # the step must stand at least a pixel high, and its face must turn towards the
+        # camera by enough that the base line is not hidden behind the kerb stone (the
+        # inner kerb of a bend, far ahead, is seen from the sidewalk's side)
+        ok &= m.height_m * c.fy / np.maximum(z, 1e-6) >= 1.0
+        nx, nz = road_normal(s, spec.pose)
+        facing = m.side * (x * nx + z * nz)      # camera-to-base distance along the face
+        ok &= facing * m.height_m / c.height_m >= 0.6 * z / c.fx
+    else:
+        ok &= m.width_m * c.fx / np.maximum(z, 1e-6) >= 1.5
+    if not kerb and m.dashed:
         period = m.dash_m + m.gap_m
         phase = np.mod(spec.pose.s_m + s - m.phase_m, period)
         margin = 1.5 * z ** 2 / (c.fy * c.height_m) + 0.05   # ~1.5 px along the road
@@ -55,30 +66,42 @@ def _polyline(scn: Scenario, spec: FrameSpec, m: Marking, r: Rendered,
     ix = np.clip(np.rint(np.nan_to_num(px)), 0, W - 1).astype(np.int64)
     iy = np.clip(np.rint(np.nan_to_num(py)), 0, H - 1).astype(np.int64)
     ok &= ~r.occluded[iy, ix]
-    if r.paint_alpha is not None:
-        ok &= r.paint_alpha[iy, ix] >= effects.paint_visible_alpha + 0.1
-    # one point where the line crosses every label_row_step_px-th row (nearest crossing)
+    paint_alpha = None if kerb else r.paint_alpha
+    if paint_alpha is not None:
+        ok &= paint_alpha[iy, ix] >= effects.paint_visible_alpha + 0.1
+    # one point where the line crosses every label_row_step_px-th row (nearest crossing):
+    # rows bottom - step * k; each visible segment crosses the rows between its ends
     step = road.label_row_step_px
-    rows = bottom - step * np.arange(int(bottom // step) + 1, dtype=np.float64)
     both = ok[:-1] & ok[1:]
     y0, y1 = py[:-1], py[1:]
-    with np.errstate(invalid="ignore"):
-        cross = both[None] & ((y0[None] - rows[:, None]) * (y1[None] - rows[:, None]) <= 0) \
-            & (y0 != y1)[None]
-    out = []
-    for k in np.nonzero(cross.any(axis=1))[0]:
-        i = int(np.argmax(cross[k]))
-        t = (rows[k] - y0[i]) / (y1[i] - y0[i])
-        x_k = float(px[i] + t * (px[i + 1] - px[i]))
-        # the samples either side were visible; check the pixel the point itself lands on
-        jx, jy = int(np.clip(round(x_k), 0, W - 1)), int(rows[k])
-        if r.occluded[jy, jx]:
-            continue
-        if r.paint_alpha is not None and \
-                r.paint_alpha[jy, jx] < effects.paint_visible_alpha + 0.1:
-            continue
-        out.append([round(x_k, 2), float(rows[k])])
-    return out, coeffs
+    seg = np.nonzero(both & (y0 != y1))[0]
+    if not len(seg):
+        return [], coeffs
+    lo = np.minimum(y0[seg], y1[seg])
+    hi = np.maximum(y0[seg], y1[seg])
+    k_lo = np.ceil((bottom - hi) / step).astype(np.int64)
+    k_hi = np.floor((bottom - lo) / step).astype(np.int64)
+    k_lo = np.maximum(k_lo, 0)
+    k_hi = np.minimum(k_hi, int(bottom // step))
+    n = np.maximum(k_hi - k_lo + 1, 0)
+    if not n.sum():
+        return [], coeffs
+    seg_k = np.repeat(seg, n)
+    ks = np.repeat(k_lo, n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+    # the nearest crossing of each row: the first segment (segments run outwards)
+    ks_u, first = np.unique(ks, return_index=True)
+    i = seg_k[first]
+    row = bottom - step * ks_u.astype(np.float64)
+    t = (row - y0[i]) / (y1[i] - y0[i])
+    x_k = px[i] + t * (px[i + 1] - px[i])
+    # the samples either side were visible; check the pixel the point itself lands on
+    jx = np.clip(np.rint(x_k), 0, W - 1).astype(np.int64)
+    jy = row.astype(np.int64)
+    keep = ~r.occluded[jy, jx]
+    if paint_alpha is not None:
+        keep &= paint_alpha[jy, jx] >= effects.paint_visible_alpha + 0.1
+    return [[round(float(a), 2), float(b)] for a, b in zip(x_k[keep], row[keep],
+                                                         strict=True)], coeffs
 
 
 def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: int,
@@ -89,11 +112,16 @@ def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: i
     ckpt = from_camera(scn.name, c.image_size, bev.bev_size, bev.metres_per_pixel,
                        bev.z_near_m, camera)
     lanes = []
-    for m in spec.layout.markings:
+    for m in spec.layout.boundaries:
         pts, coeffs = _polyline(scn, spec, m, r, effects)
-        lanes.append({"id": m.id, "role": m.role, "color": m.color, "dashed": m.dashed,
-                      "width_m": m.width_m, "offset_m": m.offset_m, "points_px": pts,
-                      "bev_coeffs_m": coeffs})
+        if isinstance(m, Kerb):
+            lanes.append({"id": m.id, "role": m.role, "kind": "kerb", "color": None,
+                          "dashed": False, "width_m": m.top_width_m, "height_m": m.height_m,
+                          "offset_m": m.offset_m, "points_px": pts, "bev_coeffs_m": coeffs})
+        else:
+            lanes.append({"id": m.id, "role": m.role, "kind": "paint", "color": m.color,
+                          "dashed": m.dashed, "width_m": m.width_m, "offset_m": m.offset_m,
+                          "points_px": pts, "bev_coeffs_m": coeffs})
     k = spec.pose.curvature_inv_m
     radius = STRAIGHT_RADIUS_M if abs(k) < 1.0 / STRAIGHT_RADIUS_M else 1.0 / abs(k)
     period_ns = round(1e9 / c.rate_hz)

@@ -59,6 +59,7 @@ class FrameSpec:
     bridges: list[tuple[float, float]] = field(default_factory=list)   # (s_start, length)
     glare_x_frac: float = 0.6
     drops: list[tuple[float, float, float]] = field(default_factory=list)   # (x, y, r) px
+    time_s: float = 0.0      # since the start of the sequence (the varied world's traffic)
 
 
 @dataclass
@@ -68,6 +69,7 @@ class Rendered:
     occluded: np.ndarray   # (H, W) bool: vehicles, pillars, bonnet
     paint_alpha: np.ndarray | None   # (H, W) float32 paint left after wear/snow, or None
     ground_to_image: np.ndarray      # (3, 3) float64
+    ego_area: np.ndarray | None = None   # (H, W) bool: the ego lane's road surface in view
 
 
 def camera_matrix(scn: Scenario) -> np.ndarray:
@@ -605,7 +607,12 @@ class Renderer:
 
     def _post(self, spec: FrameSpec, out: torch.Tensor, horizon_row: float) -> None:
         """Whole-image effects: flakes, glare, exposure, blur, bonnet, sensor noise."""
-        fxs, cond, c = self.fx, spec.conditions, self.scn.camera
+        self._post_conditions(spec, out, horizon_row)
+        self._post_sensor(spec, out)
+
+    def _post_conditions(self, spec: FrameSpec, out: torch.Tensor, horizon_row: float) -> None:
+        """The conditions' whole-image effects: flakes, rain glare, bright, dim, blur."""
+        fxs, cond = self.fx, spec.conditions
         H, W = self.H, self.W
         rng = spec.rng
         if cond.get("snow"):
@@ -648,6 +655,12 @@ class Renderer:
             out.mul_(gain * 255.0)
         if cond.get("motion_blur"):
             self._zoom_blur(out, cond["motion_blur"], horizon_row)
+
+    def _post_sensor(self, spec: FrameSpec, out: torch.Tensor) -> None:
+        """Bonnet, sensor noise (and the rounding offset), salt and pepper."""
+        fxs, cond, c = self.fx, spec.conditions, self.scn.camera
+        H, W = self.H, self.W
+        rng = spec.rng
         if c.hood_rows_px:
             rows = c.hood_rows_px
             out[H - rows + 1:] = self.hood

@@ -41,22 +41,77 @@ class Marking:
 
 
 @dataclass(frozen=True)
+class Kerb:
+    """A raised edge of the road (varied world). The road surface ends at the base line
+    ``d = offset_m`` (where KITTI's ego-lane labels end); beyond it, on ``side`` (+1 right,
+    -1 left), the ground is ``height_m`` higher: a vertical face, then a top stone
+    ``top_width_m`` wide, then whatever the layout's raised strips say."""
+    id: int
+    offset_m: float
+    side: int
+    role: str                  # "ego_left" | "ego_right" | "other"
+    height_m: float
+    top_width_m: float
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Strip:
+    """A band of one surface along the road, ``d0 <= d < d1`` (metres), on the road plane
+    or, beyond a kerb, on the raised plane. Later strips paint over earlier ones."""
+    d0: float
+    d1: float
+    surface: str
+    raised: bool = False
+
+    def to_json(self) -> list:
+        return [round(self.d0, 4), round(self.d1, 4), self.surface, self.raised]
+
+
+@dataclass(frozen=True)
 class RoadLayout:
-    """The markings (left to right) and the asphalt's lateral extent (d, metres)."""
+    """The markings (left to right) and the asphalt's lateral extent (d, metres).
+
+    The varied world adds kerbs, the surface strips of the whole cross-section (lanes,
+    gutters, sidewalks, verges, tram beds), rail and track centres, and the bands where
+    cars park; the plain world leaves them empty.
+    """
     markings: tuple[Marking, ...]
     lane_widths_m: tuple[float, ...]   # left to right
     ego_lane: int
     asphalt_left_m: float
     asphalt_right_m: float
+    kind: str = ""                     # varied world: "motorway" | "urban" | "arterial"
+    kerbs: tuple[Kerb, ...] = ()
+    strips: tuple[Strip, ...] = ()
+    rails_m: tuple[float, ...] = ()    # rail head centres
+    tracks_m: tuple[float, ...] = ()   # track centres (tram vehicles, sleepers)
+    parking_m: tuple[tuple[float, float], ...] = ()   # (d0, d1) bands of parked cars
+    outer_m: tuple[float, float] = (0.0, 0.0)  # where the ground strips end: scenery beyond
+    oncoming_lanes: int = 0            # the leftmost lanes that carry the other direction
 
     @property
     def lane_width_m(self) -> float:
         return self.lane_widths_m[self.ego_lane]
 
+    @property
+    def boundaries(self) -> tuple:
+        """Every labelled boundary, markings and kerbs, ordered by id."""
+        return tuple(sorted(self.markings + self.kerbs, key=lambda b: b.id))
+
     def to_json(self) -> dict:
-        return {"markings": [m.to_json() for m in self.markings],
-                "lane_widths_m": list(self.lane_widths_m), "ego_lane": self.ego_lane,
-                "asphalt_left_m": self.asphalt_left_m, "asphalt_right_m": self.asphalt_right_m}
+        out = {"markings": [m.to_json() for m in self.markings],
+               "lane_widths_m": list(self.lane_widths_m), "ego_lane": self.ego_lane,
+               "asphalt_left_m": self.asphalt_left_m, "asphalt_right_m": self.asphalt_right_m}
+        if self.kind:         # the varied world's extras (the plain world's record is as it was)
+            out.update(kind=self.kind, kerbs=[k.to_json() for k in self.kerbs],
+                       strips=[st.to_json() for st in self.strips], rails_m=list(self.rails_m),
+                       tracks_m=list(self.tracks_m),
+                       parking_m=[list(p) for p in self.parking_m], outer_m=list(self.outer_m),
+                       oncoming_lanes=self.oncoming_lanes)
+        return out
 
 
 @dataclass(frozen=True)
@@ -244,3 +299,13 @@ def road_to_ground(s_m: np.ndarray, d_m: np.ndarray, pose: RoadPose) -> tuple[np
     x = ox + a * tx + b * nx + d * (c * nx - sn * tx)
     z = oz + a * tz + b * nz + d * (c * nz - sn * tz)
     return x, z
+
+
+def road_normal(s_m: np.ndarray, pose: RoadPose) -> tuple[np.ndarray, np.ndarray]:
+    """The road's right-pointing unit normal (X, Z) at arc lengths ``s_m``."""
+    s = np.asarray(s_m, dtype=np.float64)
+    tx, tz = pose.tangent
+    nx, nz = pose.normal
+    phi = pose.curvature_inv_m * s
+    c, sn = np.cos(phi), np.sin(phi)
+    return c * nx - sn * tx, c * nz - sn * tz

@@ -3,7 +3,10 @@
 Two scenarios ship:
 
 * ``highway``: a KITTI-style car camera (1242x375, f = 721 px, 1.65 m above the road,
-  10 Hz) on a multi-lane road with 3 m dashes and 9 m gaps.
+  10 Hz). Its default world is ``"varied"`` (:class:`WorldConfig`): every sequence draws
+  a motorway or an urban road with kerbs, tram tracks, shadows, traffic, buildings and a
+  camera response of its own, so that what is fitted on it holds on real roads. The
+  ``"plain"`` world is the original clean multi-lane road with 3 m dashes and 9 m gaps.
 * ``gem``: the Gazebo GEM simulator camera (640x480, horizontal FOV 1.5708 rad, 30 Hz,
   sensor noise sigma 0.007) on the simulator's track. The track constants were read off the
   simulator's road texture (1100 px across an 11 m road: 1 cm per texel; yellow edges 0.2 m
@@ -106,6 +109,58 @@ class Palette:
     hood: RGB = (255.0, 255.0, 255.0)
 
 
+WORLDS = ("plain", "varied")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Ranges of the ``"varied"`` world, drawn per sequence from the seed (see
+    ``synthetic_data/world.py`` and docs/synthetic.md). Probabilities are per sequence."""
+    # road kinds and their shares: multi-lane motorway, urban one lane each way, urban
+    # arterial (two lanes in the ego direction)
+    road_kinds: tuple[tuple[str, float], ...] = (("motorway", 0.35), ("urban", 0.5),
+                                                 ("arterial", 0.15))
+    urban_lane_width_m: tuple[float, float] = (2.75, 3.75)
+    motorway_lane_width_m: tuple[float, float] = (3.25, 3.75)
+    urban_dash_m: float = 3.0
+    urban_gap_m: tuple[float, float] = (3.0, 6.0)
+    motorway_dash_m: float = 6.0
+    motorway_gap_m: float = 12.0
+    line_width_m: tuple[float, float] = (0.10, 0.30)
+    edge_width_m: tuple[float, float] = (0.15, 0.30)
+    # urban right border: kerb alone, kerb with an edge line inside it, painted edge line
+    right_border: tuple[tuple[str, float], ...] = (("kerb", 0.4), ("kerb_line", 0.25),
+                                                   ("line", 0.35))
+    edge_line_inset_m: tuple[float, float] = (0.2, 0.6)
+    kerb_height_m: tuple[float, float] = (0.10, 0.15)
+    kerb_top_m: tuple[float, float] = (0.15, 0.30)
+    parking_probability: float = 0.3
+    tram_probability: float = 0.35
+    rail_gauge_m: float = 1.435
+    asphalt_grey: tuple[float, float] = (60.0, 170.0)
+    asphalt_tint: float = 0.06           # +- relative warm/cool tint
+    paint_white: tuple[float, float] = (180.0, 255.0)
+    paint_wear: tuple[float, float] = (0.0, 0.85)   # fresh .. heavily faded
+    yellow_motorway_probability: float = 0.2
+    # camera pose around the nominal, per sequence (uniform +-)
+    pitch_offset_rad: float = 0.01745    # 1 degree
+    roll_offset_rad: float = 0.00873     # 0.5 degree
+    height_offset_m: float = 0.08
+    # camera response
+    exposure_gain: tuple[float, float] = (0.5, 1.6)
+    gamma: tuple[float, float] = (0.8, 1.25)
+    white_balance: tuple[float, float] = (0.85, 1.15)
+    vignetting: tuple[float, float] = (0.0, 0.45)
+    glare_probability: float = 0.25
+    blur_sigma_px: tuple[float, float] = (0.35, 1.2)   # optics / slight defocus
+    noise_sigma: tuple[float, float] = (0.002, 0.02)
+    jpeg_probability: float = 0.4
+    jpeg_quality: tuple[int, int] = (40, 95)
+    video_probability: float = 0.2        # video-codec blockiness: downscaled, coarse
+    video_quality: tuple[int, int] = (20, 50)
+    video_scale: tuple[float, float] = (0.5, 0.8)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -114,6 +169,8 @@ class Scenario:
     road: RoadConfig
     palette: Palette
     notes: str = ""
+    world: str = "plain"                 # "plain" | "varied" (see WorldConfig)
+    varied: WorldConfig = WorldConfig()
 
     @property
     def rate_hz(self) -> float:
@@ -144,6 +201,7 @@ HIGHWAY = Scenario(
                     asphalt_grain=0.06, grass_grain=0.30, far_haze=0.4,
                     treeline=(58.0, 74.0, 52.0), ground_haze=(132.0, 148.0, 128.0),
                     haze_distance_m=500.0),
+    world="varied",
 )
 
 GEM_FOCAL_PX = 320.0 / math.tan(1.5708 / 2.0)     # 319.9988 px
@@ -175,13 +233,18 @@ GEM = Scenario(
 SCENARIOS: dict[str, Scenario] = {"highway": HIGHWAY, "gem": GEM}
 
 
-def get_scenario(scenario: str | Scenario) -> Scenario:
-    """Look a scenario up by name (or pass a :class:`Scenario` through)."""
-    if isinstance(scenario, Scenario):
-        return scenario
-    try:
-        return SCENARIOS[scenario]
-    except KeyError:
-        raise ValueError(f"unknown scenario {scenario!r}; choose from "
-                         f"{', '.join(SCENARIOS)}") from None
+def get_scenario(scenario: str | Scenario, world: str | None = None) -> Scenario:
+    """Look a scenario up by name (or pass a :class:`Scenario` through); ``world``
+    (``"plain"`` or ``"varied"``) replaces the scenario's own world when given."""
+    if not isinstance(scenario, Scenario):
+        try:
+            scenario = SCENARIOS[scenario]
+        except KeyError:
+            raise ValueError(f"unknown scenario {scenario!r}; choose from "
+                             f"{', '.join(SCENARIOS)}") from None
+    if world is not None and world != scenario.world:
+        if world not in WORLDS:
+            raise ValueError(f"unknown world {world!r}; choose from {', '.join(WORLDS)}")
+        scenario = dataclasses.replace(scenario, world=world)
+    return scenario
 

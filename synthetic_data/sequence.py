@@ -9,6 +9,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Iterator
@@ -21,11 +22,13 @@ from synthetic_data.labels import build_label
 from synthetic_data.renderer import FrameSpec, Renderer, Vehicle
 from synthetic_data.road import Drive, RoadLayout, make_layout
 from synthetic_data.scenarios import Scenario, get_scenario
+from synthetic_data.world import draw_layout, draw_world
 
 VEHICLE_COLOURS = ((200.0, 200.0, 205.0), (30.0, 32.0, 36.0), (150.0, 20.0, 24.0),
                    (40.0, 70.0, 140.0), (235.0, 235.0, 232.0), (90.0, 95.0, 100.0))
 PARAM_KEYS = ("lane_width_m", "left_lanes", "right_lanes", "radius_m", "speed_mps",
-              "offset_m", "heading_rad", "weave_m")
+              "offset_m", "heading_rad", "weave_m", "road_kind")
+URBAN_SPEED_MPS = (8.0, 16.0)       # the varied world's urban roads (motorways: the scenario's)
 
 
 @dataclass
@@ -33,6 +36,7 @@ class Frame:
     rgb: np.ndarray        # (H, W, 3) uint8 RGB
     mask: np.ndarray       # (H, W) uint8: 0 background, k = lane id k
     label: dict            # one labels.jsonl record
+    ego_area: np.ndarray | None = None   # (H, W) bool, varied world: the ego lane's road
 
 
 @dataclass
@@ -56,11 +60,15 @@ class Jitter:
 
 
 class Scene:
-    """One random road, drive, traffic and bridges; renders frame ``i`` on demand."""
+    """One random road, drive, traffic and bridges; renders frame ``i`` on demand.
+
+    ``world`` (``"plain"`` or ``"varied"``) replaces the scenario's own world when given.
+    """
 
     def __init__(self, scenario: str | Scenario, seed: int, conditions=None,
-                 params: dict | None = None, effects: Effects = DEFAULT_EFFECTS):
-        self.scn = get_scenario(scenario)
+                 params: dict | None = None, effects: Effects = DEFAULT_EFFECTS,
+                 world: str | None = None):
+        self.scn = get_scenario(scenario, world)
         self.seed = int(seed)
         self.conditions = parse_conditions(conditions)
         self.params = dict(params or {})
@@ -68,19 +76,37 @@ class Scene:
         if unknown:
             raise ValueError(f"unknown scene params {sorted(unknown)}; known: "
                              f"{', '.join(PARAM_KEYS)}")
+        if "road_kind" in self.params and self.scn.world != "varied":
+            raise ValueError("scene param road_kind needs the varied world")
         self.effects = effects
         rng = np.random.default_rng([self.seed, 7])
         road = self.scn.road
-        self.layout: RoadLayout = make_layout(
-            road, rng, self.params.get("lane_width_m"), self.params.get("left_lanes"),
-            self.params.get("right_lanes"))
-        self.drive = Drive.random(road, rng, self.params)
+        self.world = None
+        if self.scn.world == "varied":
+            # the world has its own random stream: conditions never change it
+            wrng = np.random.default_rng([self.seed, 23])
+            self.layout: RoadLayout = draw_layout(self.scn, wrng, self.params)
+            if self.layout.kind != "motorway":
+                road = dataclasses.replace(road, speed_mps=URBAN_SPEED_MPS)
+            self.drive = Drive.random(road, rng, self.params)
+            self.world = draw_world(self.scn, self.layout, wrng, self.drive.speed_mps,
+                                    self.seed)
+        else:
+            self.layout = make_layout(
+                road, rng, self.params.get("lane_width_m"), self.params.get("left_lanes"),
+                self.params.get("right_lanes"))
+            self.drive = Drive.random(road, rng, self.params)
         self.jitter = Jitter.random(rng, self.scn.camera.jitter_time_s)
         self.vehicles = self._vehicles(rng)
         self.bridges = self._bridges(rng)
         self.glare_x_frac = float(rng.uniform(0.3, 0.8))
         self.drops = self._drops(rng)
-        self.renderer = Renderer(self.scn, effects)
+        if self.world is not None:
+            from synthetic_data.varied import VariedRenderer
+            self.renderer = VariedRenderer(self.scn, self.world, self.drive.speed_mps, effects)
+            self.scn = self.renderer.scn       # with this sequence's camera height
+        else:
+            self.renderer = Renderer(self.scn, effects)
 
     def _vehicles(self, rng: np.random.Generator) -> list[Vehicle]:
         k = self.conditions.get("vehicles", 0.0)
@@ -130,9 +156,11 @@ class Scene:
 
     def sequence_params(self) -> dict:
         """Every parameter drawn for the sequence, as plain JSON values."""
-        return json.loads(json.dumps({"layout": self.layout.to_json(),
-                                      "drive": self.drive.to_json(),
-                                      "overrides": self.params}))
+        out = {"layout": self.layout.to_json(), "drive": self.drive.to_json(),
+               "overrides": self.params}
+        if self.world is not None:
+            out["world"] = self.world.to_json()
+        return json.loads(json.dumps(out))
 
     def spec(self, i: int) -> FrameSpec:
         c = self.scn.camera
@@ -140,35 +168,42 @@ class Scene:
         jp, jr = self.jitter.at(t)
         vehicles = [Vehicle(v.s_m + v.speed_mps * t, v.d_m, v.width_m, v.height_m, v.colour,
                             v.speed_mps) for v in self.vehicles]
+        pitch, roll = c.pitch_rad, c.roll_rad
+        if self.world is not None:          # the sequence's own mounting of the camera
+            pitch += self.world.pitch_offset_rad
+            roll += self.world.roll_offset_rad
         return FrameSpec(pose=self.drive.pose_at(t), layout=self.layout,
-                         pitch=c.pitch_rad + c.pitch_jitter_rad * jp, yaw=c.yaw_rad,
-                         roll=c.roll_rad + c.roll_jitter_rad * jr,
+                         pitch=pitch + c.pitch_jitter_rad * jp, yaw=c.yaw_rad,
+                         roll=roll + c.roll_jitter_rad * jr,
                          conditions=self.conditions,
                          rng=np.random.default_rng([self.seed, i, 11]), vehicles=vehicles,
                          bridges=self.bridges, glare_x_frac=self.glare_x_frac,
-                         drops=self._drops_at(t))
+                         drops=self._drops_at(t), time_s=t)
 
     def frame(self, i: int, params: dict | None = None) -> Frame:
         spec = self.spec(i)
         r = self.renderer.render(spec)
         label = build_label(self.scn, spec, r, i, self.seed, self.effects,
                             params if params is not None else self.sequence_params())
-        return Frame(r.rgb, r.mask, label)
+        return Frame(r.rgb, r.mask, label, r.ego_area)
 
 
 def render_sequence(scenario: str | Scenario = "highway", n_frames: int = 100, seed: int = 0,
                     conditions: dict | str | None = None, params: dict | None = None,
-                    start: int = 0) -> Iterator[Frame]:
+                    start: int = 0, world: str | None = None) -> Iterator[Frame]:
     """Yield ``n_frames`` consecutive frames of one drive (``scenario``'s rate).
 
     ``conditions``: ``{"snow": 1.0, "shadow": 0.5}`` or ``"snow,shadow:0.5"``.
     ``params`` fixes scene parameters instead of drawing them: ``lane_width_m``,
     ``left_lanes``, ``right_lanes``, ``radius_m`` (signed, + bends right, 0 straight),
-    ``speed_mps``, ``offset_m``, ``heading_rad``, ``weave_m``.
+    ``speed_mps``, ``offset_m``, ``heading_rad``, ``weave_m``, and in the varied world
+    ``road_kind`` (``motorway``, ``urban``, ``arterial``).
+    ``world``: ``"plain"`` or ``"varied"`` instead of the scenario's own (``highway``:
+    varied, ``gem``: plain).
     """
     if n_frames < 0 or math.isnan(n_frames):
         raise ValueError(f"n_frames must be >= 0, got {n_frames}")
-    scene = Scene(scenario, seed, conditions, params)
+    scene = Scene(scenario, seed, conditions, params, world=world)
     seq = scene.sequence_params()
     for i in range(start, start + int(n_frames)):
         yield scene.frame(i, seq)

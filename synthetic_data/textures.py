@@ -9,6 +9,9 @@ does not sparkle.
 
 from __future__ import annotations
 
+import functools
+
+import cv2
 import numpy as np
 import torch
 
@@ -180,3 +183,203 @@ def make_shadow_texture(rng: np.random.Generator, road_half_width_m: float) -> G
     leaves = fractal_noise(rng, shape, texel, (0.3, 1.0), (1.0, 0.7))
     dapple = smoothstep(leaves, -1.2, 0.6)
     return GroundTexture([np.clip(cover * dapple, 0, 1)], texel, n_levels=4)
+
+
+class MipTexture:
+    """Up to four 8-bit channels packed per texel on a periodic tile, with a true mip
+    pyramid (level ``l`` is the tile box-averaged to ``2**l`` texels, half the size per
+    level), sampled by nearest texel at a per-row level. Cheaper to build than
+    :class:`GroundTexture` (no FFT per level), so it can be made per sequence.
+    """
+
+    def __init__(self, channels: list[np.ndarray], texel_m: float, n_levels: int = 4,
+                 d_origin_m: float = 0.0):
+        ns, nd = channels[0].shape
+        self.d_origin_m = d_origin_m          # the tile's column 0 is at d = -d_origin_m
+        if ns & (ns - 1) or nd & (nd - 1) or len(channels) > 4:
+            raise ValueError("tile sides must be powers of two and at most 4 channels")
+        self.texel_m, self.ns, self.nd, self.n_levels = texel_m, ns, nd, n_levels
+        levels = [[c.astype(np.float32) for c in channels]]
+        for _ in range(1, n_levels):
+            prev = levels[-1]
+            levels.append([0.25 * (c[0::2, 0::2] + c[1::2, 0::2] + c[0::2, 1::2]
+                                   + c[1::2, 1::2]) for c in prev])
+        flat, offsets = [], [0]
+        for lv in levels:
+            packed = np.zeros(lv[0].shape, dtype=np.uint32)
+            for c, ch in enumerate(lv):
+                packed |= np.clip(np.rint(ch), 0, 255).astype(np.uint32) << np.uint32(8 * c)
+            flat.append(packed.reshape(-1))
+            offsets.append(offsets[-1] + packed.size)
+        self.flat = torch.from_numpy(np.concatenate(flat).view(np.int32))
+        self.offsets = torch.tensor(offsets[:-1], dtype=torch.int32)
+        self.period_s_m = ns * texel_m
+        self.period_d_m = nd * texel_m
+
+    def level_for_footprint(self, footprint_m: np.ndarray) -> np.ndarray:
+        ratio = np.maximum(np.asarray(footprint_m, dtype=np.float64) / self.texel_m, 1.0)
+        return np.clip(np.rint(np.log2(ratio)), 0, self.n_levels - 1).astype(np.int64)
+
+    def sample(self, s_m: torch.Tensor, d_m: torch.Tensor,
+               level_rows: torch.Tensor) -> torch.Tensor:
+        """Packed int32 texels (h, w) at road coordinates (h, w); ``level_rows`` (h, 1)."""
+        inv = 1.0 / self.texel_m
+        lv = level_rows.to(torch.int32)
+        i_s = torch.add(s_m, 2.0 ** 10 * self.period_s_m).mul_(inv).to(torch.int32)
+        i_s.bitwise_and_(self.ns - 1).bitwise_right_shift_(lv)
+        i_s.mul_(torch.bitwise_right_shift(torch.tensor(self.nd, dtype=torch.int32), lv))
+        i_d = torch.add(d_m, 2.0 ** 10 * self.period_d_m + self.d_origin_m).mul_(inv).to(
+            torch.int32)
+        i_d.bitwise_and_(self.nd - 1).bitwise_right_shift_(lv)
+        i_s.add_(i_d).add_(self.offsets[lv.reshape(-1)].view(lv.shape))
+        return torch.index_select(self.flat, 0, i_s.reshape(-1)).view(i_s.shape)
+
+
+WORLD_TEXEL_M = 0.05
+WORLD_TILE = (4096, 1024)          # 204.8 m along the road, 51.2 m across
+
+
+@functools.lru_cache(maxsize=1)
+def _release_tiles(seed: int) -> dict[str, np.ndarray]:
+    """Tiles fixed per release (the sequence shifts them): paving, leaf dapple, low-frequency
+    tone, ballast; uint8-ready float arrays of WORLD_TILE."""
+    rng = np.random.default_rng(seed)
+    ns, nd = WORLD_TILE
+    t = WORLD_TEXEL_M
+    # paving: stones 0.3 x 0.2-0.3 m in running bond, each its own tone, dark joints
+    s = np.arange(ns)[:, None] * t
+    d = np.arange(nd)[None, :] * t
+    row = np.floor(s / 0.3).astype(np.int64)
+    col = np.floor(d / 0.25 + 0.5 * (row % 2)).astype(np.int64)
+    tone = np.random.default_rng(seed + 1).normal(0.0, 9.0, (int(row.max()) + 2,
+                                                             int(col.max()) + 2))
+    paving = 128.0 + tone[row, col]
+    joint = ((s % 0.3) < t) | (((d / 0.25 + 0.5 * (row % 2)) % 1.0) * 0.25 < t)
+    paving = np.where(joint, 78.0, paving)
+    dapple = fractal_noise(rng, (ns // 4, nd // 4), 4 * t, (0.35, 1.2), (1.0, 0.7))
+    dapple = np.kron(smoothstep(dapple, -1.0, 0.8), np.ones((4, 4)))
+    tone_lf = fractal_noise(rng, (ns // 16, nd // 16), 16 * t, (3.0, 10.0), (1.0, 1.0))
+    tone_lf = np.kron(tone_lf, np.ones((16, 16)))
+    ballast = np.clip(rng.normal(0.0, 1.0, (ns, nd)), -2.5, 2.5)
+    return {"paving": paving.astype(np.float32), "dapple": dapple.astype(np.float32),
+            "tone": tone_lf.astype(np.float32), "ballast": ballast.astype(np.float32)}
+
+
+def _to_texels(pts_sd: np.ndarray) -> np.ndarray:
+    """(s, d) metres -> (x = d column, y = s row) texel coordinates for OpenCV, 4 bits of
+    sub-texel precision."""
+    ns, nd = WORLD_TILE
+    col = (pts_sd[:, 1] + 0.5 * nd * WORLD_TEXEL_M) / WORLD_TEXEL_M
+    row = pts_sd[:, 0] / WORLD_TEXEL_M
+    return np.rint(np.stack([col, row], axis=1) * 16).astype(np.int32)
+
+
+def _fill_wrapped(img: np.ndarray, poly_sd: np.ndarray, value: float) -> None:
+    period = WORLD_TILE[0] * WORLD_TEXEL_M
+    for shift in (-period, 0.0, period):
+        p = poly_sd + (shift, 0.0)
+        if p[:, 0].max() < 0 or p[:, 0].min() > period:
+            continue
+        cv2.fillPoly(img, [_to_texels(p)], value, cv2.LINE_8, 4)
+
+
+def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
+                       release_seed: int) -> MipTexture:
+    """The sequence's ground features on a 204.8 m x 51.2 m tile (5 cm texels), d = 0 at
+    the tile's middle column:
+
+    * channel 0, features (128 = none): repair patches with straight edges, transverse
+      and sealed seams, cracks, manholes and drain grates, a low-frequency tone;
+    * channel 1, shadow (0-255): of the scenery's trees (dappled), buildings, poles, signs,
+      fences and parked cars, for the sequence's sun;
+    * channel 2, detail (128 = none): paving stones and joints, sleepers on ballast.
+    """
+    ns, nd = WORLD_TILE
+    t = WORLD_TEXEL_M
+    tiles = _release_tiles(release_seed)
+    shift_s = int(rng.integers(0, ns))
+    shift_d = int(rng.integers(0, nd))
+    feat = 128.0 + np.roll(tiles["tone"], (shift_s, shift_d), (0, 1)) * \
+        float(rng.uniform(2.0, 8.0))
+    feat = feat.astype(np.float32)
+    amp = look.feature_amp
+    road_l, road_r = layout.asphalt_left_m, layout.asphalt_right_m
+    dark = 128.0 - 45.0 * amp
+    seam_v = 128.0 + 50.0 * amp if look.seams_bright else dark
+    # repair patches: aligned with the road, often a lane wide
+    widths = np.array(layout.lane_widths_m)
+    edges = np.concatenate([[0.0], np.cumsum(widths)]) - (
+        np.sum(widths[:layout.ego_lane]) + widths[layout.ego_lane] / 2)
+    n_patch = int(rng.integers(0, 40) * amp)
+    for _ in range(n_patch):
+        s0 = float(rng.uniform(0, ns * t))
+        length = float(rng.uniform(0.8, 16.0))
+        if rng.random() < 0.5:
+            lane = int(rng.integers(0, len(widths)))
+            d0, d1 = edges[lane] + rng.uniform(-0.3, 0.5), edges[lane + 1] + rng.uniform(-0.5, 0.3)
+        else:
+            d0 = float(rng.uniform(road_l, road_r - 0.5))
+            d1 = d0 + float(rng.uniform(0.5, 3.0))
+        v = 128.0 + float(rng.choice([-1, 1])) * float(rng.uniform(12, 45)) * amp
+        poly = np.array([(s0, d0), (s0 + length, d0), (s0 + length, d1), (s0, d1)])
+        _fill_wrapped(feat, poly, v)
+        if rng.random() < 0.5:
+            cv2.polylines(feat, [_to_texels(poly)], True, seam_v, 1, cv2.LINE_8, 4)
+    # transverse seams and longitudinal / meandering cracks
+    for _ in range(int(rng.integers(0, 25) * amp)):
+        s0 = float(rng.uniform(0, ns * t))
+        tilt = float(rng.uniform(-0.3, 0.3))
+        poly = np.array([(s0, road_l), (s0 + tilt * (road_r - road_l), road_r)])
+        cv2.polylines(feat, [_to_texels(poly)], False, seam_v,
+                      int(rng.integers(1, 3)), cv2.LINE_8, 4)
+    for _ in range(int(rng.integers(0, 60) * amp)):
+        s0 = float(rng.uniform(0, ns * t))
+        d0 = float(rng.uniform(road_l, road_r))
+        n = int(rng.integers(5, 40))
+        along = rng.random() < 0.7
+        step_s = rng.normal(0.5 if along else 0.1, 0.25, n)
+        step_d = rng.normal(0.0, 0.12 if along else 0.35, n)
+        pts = np.stack([s0 + np.cumsum(step_s), d0 + np.cumsum(step_d)], axis=1)
+        cv2.polylines(feat, [_to_texels(pts)], False, dark, 1, cv2.LINE_8, 4)
+    for _ in range(int(rng.integers(0, 6))):
+        c = (float(rng.uniform(0, ns * t)), float(rng.uniform(road_l + 0.5, road_r - 0.5)))
+        centre = tuple(int(v) for v in _to_texels(np.array([c]))[0])
+        r = int(round(0.32 / t * 16))
+        cv2.circle(feat, centre, r, 128.0 + float(rng.uniform(-30, 20)), -1, cv2.LINE_8, 4)
+        cv2.circle(feat, centre, r, 60.0, 2, cv2.LINE_8, 4)
+    for k in layout.kerbs:             # drain grates in the gutter
+        for _ in range(int(rng.integers(0, 6))):
+            s0 = float(rng.uniform(0, ns * t))
+            d0 = k.offset_m - k.side * 0.55
+            poly = np.array([(s0, d0), (s0 + 0.5, d0), (s0 + 0.5, d0 + 0.35 * k.side),
+                             (s0, d0 + 0.35 * k.side)])
+            _fill_wrapped(feat, poly, 55.0)
+    # shadows of the scenery
+    tree = np.zeros(WORLD_TILE, np.float32)
+    solid = np.zeros(WORLD_TILE, np.float32)
+    for poly, kind in shadow_polys:
+        _fill_wrapped(tree if kind == "tree" else solid, poly, 255.0)
+    if tree.any():
+        tree *= np.roll(tiles["dapple"], (shift_s, shift_d), (0, 1))
+    shadow = np.maximum(tree, solid)
+    if shadow.any():
+        pad = 4
+        shadow = cv2.GaussianBlur(cv2.copyMakeBorder(shadow, pad, pad, 0, 0, cv2.BORDER_WRAP),
+                                  (0, 0), 1.2)[pad:-pad]
+    # detail: paving everywhere, sleepers across the tracks of ballast beds
+    detail = np.roll(tiles["paving"], (shift_s, shift_d), (0, 1)).copy()
+    ballast = tiles["ballast"]
+    for tc in layout.tracks_m:
+        on = [st for st in layout.strips if st.d0 <= tc < st.d1 and st.surface == "gravel"]
+        if not on:
+            continue
+        c0 = int(np.clip((tc - 1.3) / t + nd / 2, 0, nd))
+        c1 = int(np.clip((tc + 1.3) / t + nd / 2, 0, nd))
+        pitch = 0.6 / t
+        rows = np.arange(ns)
+        sleeper = (rows % pitch) < (0.25 / t)
+        band = np.where(sleeper[:, None], 168.0, 128.0 + 22.0 * ballast[:, c0:c1])
+        detail[:, c0:c1] = band
+    channels = [feat, shadow, detail]
+    return MipTexture([np.clip(c, 0, 255) for c in channels], WORLD_TEXEL_M, n_levels=4,
+                      d_origin_m=0.5 * nd * t)
