@@ -66,6 +66,7 @@ class _Cross:
     parking: list[tuple[float, float]] = field(default_factory=list)
     outer: list[float] = field(default_factory=lambda: [0.0, 0.0])
     asphalt: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    kerb_height: float = 0.12          # one step height per road (one raised plane)
 
     def strip(self, a: float, b: float, surface: str, raised: bool = False) -> None:
         lo, hi = min(a, b), max(a, b)
@@ -132,9 +133,8 @@ def _roadside(cx: _Cross, rng: np.random.Generator, wc: WorldConfig, kind: str, 
     if gutter != "none":
         g = float(rng.uniform(0.25, 0.35) if gutter == "gutter_cobble" else rng.uniform(0.1, 0.3))
         cx.strip(kb - sgn * g, kb, gutter)
-    height = float(rng.uniform(*wc.kerb_height_m))
     top = float(rng.uniform(*wc.kerb_top_m))
-    cx.kerbs.append(_Kerb(kb, sgn, height, top))
+    cx.kerbs.append(_Kerb(kb, sgn, cx.kerb_height, top))
     x = kb + sgn * top
     cx.strip(kb, x, "kerb_top", True)
     plan = _choice(rng, (("sidewalk", 0.45), ("cycle", 0.2), ("verge", 0.25), ("grass", 0.1)))
@@ -194,7 +194,7 @@ def make_varied_layout(wc: WorldConfig, rc: RoadConfig, rng: np.random.Generator
     widths = [width if i == ego else float(np.clip(width + rng.uniform(-0.25, 0.25),
                                                    lw[0], lw[1] + 0.25)) for i in range(n)]
     edges = np.concatenate([[0.0], np.cumsum(widths)])
-    cx = _Cross()
+    cx = _Cross(kerb_height=float(rng.uniform(*wc.kerb_height_m)))
     tram_side = 0
     if kind != "motorway" and rng.random() < wc.tram_probability:
         tram_side = -1 if rng.random() < 0.65 else 1
@@ -241,6 +241,7 @@ def make_varied_layout(wc: WorldConfig, rc: RoadConfig, rng: np.random.Generator
     items.sort(key=lambda t: t[1])
     ego_l, ego_r = edges[ego] - shift, edges[ego + 1] - shift
     markings, kerbs = [], []
+    phases: dict[tuple[float, float], float] = {}    # one phase per dash pattern
     for i, (what, d, obj) in enumerate(items, start=1):
         # a boundary at the ego lane's edge bounds it; a kerb behind an edge line does not
         role = "ego_left" if abs(d - ego_l) < 1e-9 else "ego_right" if abs(d - ego_r) < 1e-9 \
@@ -250,7 +251,8 @@ def make_varied_layout(wc: WorldConfig, rc: RoadConfig, rng: np.random.Generator
                 id=i, offset_m=float(d), width_m=obj.width, color=obj.color,
                 dashed=obj.dashed, role=role, dash_m=obj.dash if obj.dashed else 0.0,
                 gap_m=obj.gap if obj.dashed else 0.0,
-                phase_m=float(rng.uniform(0, obj.dash + obj.gap)) if obj.dashed else 0.0))
+                phase_m=phases.setdefault((obj.dash, obj.gap), float(rng.uniform(
+                    0, obj.dash + obj.gap))) if obj.dashed else 0.0))
         else:
             kerbs.append(Kerb(id=i, offset_m=float(d), side=obj.side, role=role,
                               height_m=obj.height, top_width_m=obj.top))

@@ -56,7 +56,7 @@ class CameraResponse:
     def apply(self, out: torch.Tensor, noise: torch.Tensor | None) -> np.ndarray:
         """``out`` (H, W, 3) float32 0-255 (consumed) -> (H, W, 3) uint8 RGB.
 
-        ``noise`` (H, W, 3) holds the sensor noise plus 0.5 (the cast truncates).
+        ``noise`` (H, W, 3) holds the sensor noise plus 0.5 (rounding to nearest).
         """
         if noise is not None:
             torch.addcmul(noise, out, self.gain_map, out=out)
@@ -64,25 +64,30 @@ class CameraResponse:
             out.mul_(self.gain_map).add_(0.5)
         if self.glare_map is not None:
             out.add_(self.glare_map)
-        img = out.clamp_(0.0, 255.0).to(torch.uint8).numpy()
+        # saturating cast in one pass (|x|: the few values the noise pushes below 0 come
+        # back as 0-2 instead of 0)
+        img = cv2.convertScaleAbs(out.numpy())
         img = cv2.LUT(img, self.lut)
         p = self.p
         if p.blur_sigma_px > 0.3:
-            img = cv2.GaussianBlur(img, (0, 0), p.blur_sigma_px)
+            k = 3 if p.blur_sigma_px <= 0.8 else 5
+            img = cv2.GaussianBlur(img, (k, k), p.blur_sigma_px)
         if p.codec == "jpeg":
             img = _jpeg(img, p.quality)
         elif p.codec == "video":
+            # a small, coarsely compressed frame scaled back up (linear both ways, as a
+            # cheap video pipeline does)
             w, h = self.size
             small = cv2.resize(img, (int(round(w * p.video_scale)), int(round(h * p.video_scale))),
-                               interpolation=cv2.INTER_AREA)
+                               interpolation=cv2.INTER_LINEAR)
             img = cv2.resize(_jpeg(small, p.quality), (w, h), interpolation=cv2.INTER_LINEAR)
         return img
 
 
 def _jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:
     """A JPEG round trip (OpenCV's encoder: 4:2:0 chroma) of an RGB image."""
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]),
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
                            [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:          # pragma: no cover - OpenCV always encodes a uint8 image
         return rgb
-    return np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)

@@ -125,24 +125,25 @@ def _building(b: Batch, o: Obj, off: float) -> None:
     roof = tuple(0.6 * c for c in o.rgb)
     for a, c in _segments(s0, s1, 12.0):
         b.box(key, a, c, o.d0, o.d1, 0.0, o.height, o.rgb, FACADE, top_rgb=roof)
+    if min(abs(s0), abs(s1)) > 60.0 or (b.cam_d - front) * side > 0:
+        return
     # windows: a dark band per floor, facade piers between the windows
     floor_h, pitch, win = o.extra["floor_m"], o.extra["pitch_m"], o.extra["window_m"]
     glass = o.extra["glass"]
-    if min(abs(s0), abs(s1)) > 90.0 or (b.cam_d - front) * side > 0:
-        return
     n_floors = int(o.height / floor_h)
+    a0, a1 = max(s0 + 0.8, 0.5), s1 - 0.8
+    if a1 - a0 < pitch:
+        return
     for f in range(n_floors):
         y0 = f * floor_h + 0.9 + (0.4 if f == 0 else 0.0)
         y1 = min(f * floor_h + floor_h - 0.6, o.height - 0.4)
-        if y1 <= y0:
-            continue
-        for a, c in _segments(s0 + 0.8, s1 - 0.8, 12.0):
-            b.panel_d(key, a, c, front, y0, y1, glass, GLASS, normal_d=-side)
-    if s1 - s0 > 2 * pitch:
-        piers = np.arange(s0 + 0.8 + win, s1 - 0.8, pitch)
-        for p in piers[piers > 0.5]:
-            b.panel_d(key, p, min(p + pitch - win, s1 - 0.8), front, 0.9,
-                      n_floors * floor_h - 0.4, o.rgb, FACADE, normal_d=-side)
+        if y1 > y0:
+            for a, c in _segments(a0, a1, 12.0):
+                b.panel_d(key, a, c, front, y0, y1, glass, GLASS)
+    top = n_floors * floor_h - 0.4
+    for p in np.arange(s0 + 0.8 + win, min(a1, 45.0), pitch):
+        if p > 0.5:
+            b.panel_d(key, p, min(p + pitch - win, a1), front, 0.9, top, o.rgb, FACADE)
 
 
 def _hedge(b: Batch, o: Obj, off: float) -> None:
@@ -159,7 +160,7 @@ def _tree(b: Batch, o: Obj, off: float) -> None:
     key = _dist(s, d)
     tw = e["trunk_w"]
     b.box(key, s - tw / 2, s + tw / 2, d - tw / 2, d + tw / 2, 0.0, e["crown_y"],
-          (70, 58, 46), DARK)
+          (70, 58, 46), DARK, top=False)
     if s > 1.5:
         ang = np.linspace(0, 2 * np.pi, len(e["radii"]), endpoint=False)
         r = e["crown_r"] * np.asarray(e["radii"])
@@ -173,7 +174,7 @@ def _pole(b: Batch, o: Obj, off: float) -> None:
     d = 0.5 * (o.d0 + o.d1)
     w, e = o.d1 - o.d0, o.extra
     key = _dist(s, d)
-    b.box(key, s - w / 2, s + w / 2, o.d0, o.d1, 0.0, o.height, o.rgb, METAL)
+    b.box(key, s - w / 2, s + w / 2, o.d0, o.d1, 0.0, o.height, o.rgb, METAL, top=False)
     arm = e.get("arm", 0.0)
     if arm:
         a0, a1 = sorted((d, d + arm))
@@ -209,23 +210,28 @@ def _fence(b: Batch, o: Obj, off: float) -> None:
     d = 0.5 * (o.d0 + o.d1)
     e = o.extra
     pitch, h = e["pitch"], o.height
-    for a, c in _segments(s0, s1, 8.0):
+    for a, c in _segments(max(s0, -VIEW_BEHIND_M), s1, 12.0):
         key = _dist(0.5 * (max(a, 0) + max(c, 0)), d)
         for y in e["rails"]:
-            b.box(key, a, c, d - 0.03, d + 0.03, y - 0.04, y, o.rgb, METAL)
-        posts = np.arange(math.ceil(a / pitch) * pitch, c, pitch)
-        for p in posts:
-            b.box(key - 0.01, p - 0.04, p + 0.04, d - 0.04, d + 0.04, 0.0, h, o.rgb, METAL)
+            b.box(key, a, c, d - 0.03, d + 0.03, y - 0.04, y, o.rgb, METAL, top=False)
+        if a < 25.0:        # posts further away are a pixel or two
+            for p in np.arange(math.ceil(a / pitch) * pitch, min(c, 25.0), pitch):
+                b.box(key - 0.01, p - 0.04, p + 0.04, d - 0.04, d + 0.04, 0.0, h, o.rgb,
+                      METAL, top=False)
 
 
 def _guardrail(b: Batch, o: Obj, off: float) -> None:
-    s0, s1 = o.s0 + off, o.s1 + off
+    s0, s1 = max(o.s0 + off, -VIEW_BEHIND_M), min(o.s1 + off, VIEW_AHEAD_M)
     d = 0.5 * (o.d0 + o.d1)
-    for a, c in _segments(s0, s1, 4.0):
-        key = _dist(0.5 * (max(a, 0) + max(c, 0)), d)
-        b.box(key, a, c, d - 0.05, d + 0.05, 0.45, 0.75, o.rgb, METAL)
-        b.box(key - 0.01, a - 0.06, a + 0.06, d - 0.06 * np.sign(d), d + 0.06, 0.0, 0.5,
-              (90, 90, 90), METAL)
+    edges = [s0] + [x for x in (10.0, 30.0) if s0 < x < s1] + [s1]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        step = 3.0 if hi <= 10.0 else 6.0 if hi <= 30.0 else 15.0
+        for a, c in _segments(lo, hi, step):
+            key = _dist(0.5 * (max(a, 0) + max(c, 0)), d)
+            b.box(key, a, c, d - 0.05, d + 0.05, 0.45, 0.75, o.rgb, METAL, top=False)
+            if a < 20.0:
+                b.box(key - 0.01, a - 0.06, a + 0.06, d - 0.06, d + 0.06, 0.0, 0.5,
+                      (90, 90, 90), METAL, top=False)
 
 
 def _parked(b: Batch, o: Obj, off: float) -> None:

@@ -13,7 +13,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,7 +36,16 @@ class Frame:
     rgb: np.ndarray        # (H, W, 3) uint8 RGB
     mask: np.ndarray       # (H, W) uint8: 0 background, k = lane id k
     label: dict            # one labels.jsonl record
-    ego_area: np.ndarray | None = None   # (H, W) bool, varied world: the ego lane's road
+    _ego: object = field(default=None, repr=False)
+
+    @property
+    def ego_area(self) -> np.ndarray | None:
+        """(H, W) bool, varied world: the ego lane's road surface in view, between its
+        left and right borders, not occluded (built on first use; ``None`` in the plain
+        world)."""
+        if self._ego is not None and not isinstance(self._ego, np.ndarray):
+            self._ego = np.asarray(self._ego)
+        return self._ego
 
 
 @dataclass
@@ -79,6 +88,7 @@ class Scene:
         if "road_kind" in self.params and self.scn.world != "varied":
             raise ValueError("scene param road_kind needs the varied world")
         self.effects = effects
+        self._sequence_params: dict | None = None
         rng = np.random.default_rng([self.seed, 7])
         road = self.scn.road
         self.world = None
@@ -155,12 +165,15 @@ class Scene:
         return out
 
     def sequence_params(self) -> dict:
-        """Every parameter drawn for the sequence, as plain JSON values."""
-        out = {"layout": self.layout.to_json(), "drive": self.drive.to_json(),
-               "overrides": self.params}
-        if self.world is not None:
-            out["world"] = self.world.to_json()
-        return json.loads(json.dumps(out))
+        """Every parameter drawn for the sequence, as plain JSON values (built once: the
+        frames' labels share it)."""
+        if self._sequence_params is None:
+            out = {"layout": self.layout.to_json(), "drive": self.drive.to_json(),
+                   "overrides": self.params}
+            if self.world is not None:
+                out["world"] = self.world.to_json()
+            self._sequence_params = json.loads(json.dumps(out))
+        return self._sequence_params
 
     def spec(self, i: int) -> FrameSpec:
         c = self.scn.camera

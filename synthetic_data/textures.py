@@ -193,7 +193,7 @@ class MipTexture:
     """
 
     def __init__(self, channels: list[np.ndarray], texel_m: float, n_levels: int = 4,
-                 d_origin_m: float = 0.0):
+                 d_origin_m: float = 0.0, keep_contrast: tuple[bool, ...] = ()):
         ns, nd = channels[0].shape
         self.d_origin_m = d_origin_m          # the tile's column 0 is at d = -d_origin_m
         if ns & (ns - 1) or nd & (nd - 1) or len(channels) > 4:
@@ -204,6 +204,12 @@ class MipTexture:
             prev = levels[-1]
             levels.append([0.25 * (c[0::2, 0::2] + c[1::2, 0::2] + c[0::2, 1::2]
                                    + c[1::2, 1::2]) for c in prev])
+        for c, keep in enumerate(keep_contrast):
+            if keep:        # coarser levels as contrasty as level 0 (the caller fades)
+                base = levels[0][c]
+                for lv in levels[1:]:
+                    ch = lv[c]
+                    lv[c] = base.mean() + (ch - ch.mean()) * (base.std() / (ch.std() + 1e-6))
         flat, offsets = [], [0]
         for lv in levels:
             packed = np.zeros(lv[0].shape, dtype=np.uint32)
@@ -261,8 +267,13 @@ def _release_tiles(seed: int) -> dict[str, np.ndarray]:
     tone_lf = fractal_noise(rng, (ns // 16, nd // 16), 16 * t, (3.0, 10.0), (1.0, 1.0))
     tone_lf = np.kron(tone_lf, np.ones((16, 16)))
     ballast = np.clip(rng.normal(0.0, 1.0, (ns, nd)), -2.5, 2.5)
+    # the plain road texture's grain and paint wear, on this tile
+    grain = fractal_noise(rng, (ns, nd), t, (0.05, 0.2, 1.0, 3.0), (1.0, 0.8, 0.6, 0.5))
+    wear = fractal_noise(rng, (ns, nd), t, (0.08, 0.3, 1.2), (0.2, 1.0, 0.8), anisotropy=0.5)
     return {"paving": paving.astype(np.float32), "dapple": dapple.astype(np.float32),
-            "tone": tone_lf.astype(np.float32), "ballast": ballast.astype(np.float32)}
+            "tone": tone_lf.astype(np.float32), "ballast": ballast.astype(np.float32),
+            "grain": grain.astype(np.float32),
+            "wear": (255.0 * smoothstep(wear, -0.2, 0.9)).astype(np.float32)}
 
 
 def _to_texels(pts_sd: np.ndarray) -> np.ndarray:
@@ -283,24 +294,45 @@ def _fill_wrapped(img: np.ndarray, poly_sd: np.ndarray, value: float) -> None:
         cv2.fillPoly(img, [_to_texels(p)], value, cv2.LINE_8, 4)
 
 
+GRAIN_STD = 40.0               # grain channel: 128 + 40 n for unit-std noise n
+
+
 def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
                        release_seed: int) -> MipTexture:
-    """The sequence's ground features on a 204.8 m x 51.2 m tile (5 cm texels), d = 0 at
-    the tile's middle column:
+    """The sequence's ground texture on a 204.8 m x 51.2 m tile (5 cm texels), d = 0 at
+    the tile's middle column, four channels in one gather:
 
-    * channel 0, features (128 = none): repair patches with straight edges, transverse
-      and sealed seams, cracks, manholes and drain grates, a low-frequency tone;
-    * channel 1, shadow (0-255): of the scenery's trees (dappled), buildings, poles, signs,
-      fences and parked cars, for the sequence's sun;
-    * channel 2, detail (128 = none): paving stones and joints, sleepers on ballast.
+    * 0, grain (128 + 40 n): the road texture at the sequence's scale;
+    * 1, wear (0-255): where paint wears away first;
+    * 2, surface (128 = none): on asphalt, repair patches with straight edges, transverse
+      and sealed seams, cracks, manholes and drain grates, a low-frequency tone; on paving
+      and ballast, the stones and joints, and the sleepers of tram tracks;
+    * 3, shadow (0-255): of the scenery's trees (dappled), buildings, poles, signs,
+      fences and parked cars, for the sequence's sun.
     """
     ns, nd = WORLD_TILE
     t = WORLD_TEXEL_M
     tiles = _release_tiles(release_seed)
     shift_s = int(rng.integers(0, ns))
     shift_d = int(rng.integers(0, nd))
-    feat = 128.0 + np.roll(tiles["tone"], (shift_s, shift_d), (0, 1)) * \
-        float(rng.uniform(2.0, 8.0))
+
+    def shifted(name: str) -> np.ndarray:
+        return np.roll(tiles[name], (shift_s, shift_d), (0, 1))
+
+    # grain at the sequence's scale: a crop of the tile stretched over it (or the tile
+    # repeated and shrunk); the seam every 204.8 m is hidden in the fine grain
+    scale = look.grain_scale
+    g = shifted("grain")
+    if abs(scale - 1.0) > 0.02:
+        reps = int(np.ceil(1.0 / scale))
+        big = np.tile(g, (reps, reps)) if reps > 1 else g
+        cs, cd = int(round(ns / scale)), int(round(nd / scale))
+        g = cv2.resize(np.ascontiguousarray(big[:cs, :cd]), (nd, ns),
+                       interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
+        g /= g.std() + 1e-6
+    grain = 128.0 + GRAIN_STD * np.clip(g, -3.1, 3.1)
+    wear = shifted("wear")
+    feat = 128.0 + shifted("tone") * float(rng.uniform(2.0, 8.0))
     feat = feat.astype(np.float32)
     amp = look.feature_amp
     road_l, road_r = layout.asphalt_left_m, layout.asphalt_right_m
@@ -316,7 +348,8 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
         length = float(rng.uniform(0.8, 16.0))
         if rng.random() < 0.5:
             lane = int(rng.integers(0, len(widths)))
-            d0, d1 = edges[lane] + rng.uniform(-0.3, 0.5), edges[lane + 1] + rng.uniform(-0.5, 0.3)
+            d0 = edges[lane] + rng.uniform(-0.3, 0.5)
+            d1 = edges[lane + 1] + rng.uniform(-0.5, 0.3)
         else:
             d0 = float(rng.uniform(road_l, road_r - 0.5))
             d1 = d0 + float(rng.uniform(0.5, 3.0))
@@ -354,20 +387,13 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
             poly = np.array([(s0, d0), (s0 + 0.5, d0), (s0 + 0.5, d0 + 0.35 * k.side),
                              (s0, d0 + 0.35 * k.side)])
             _fill_wrapped(feat, poly, 55.0)
-    # shadows of the scenery
-    tree = np.zeros(WORLD_TILE, np.float32)
-    solid = np.zeros(WORLD_TILE, np.float32)
-    for poly, kind in shadow_polys:
-        _fill_wrapped(tree if kind == "tree" else solid, poly, 255.0)
-    if tree.any():
-        tree *= np.roll(tiles["dapple"], (shift_s, shift_d), (0, 1))
-    shadow = np.maximum(tree, solid)
-    if shadow.any():
-        pad = 4
-        shadow = cv2.GaussianBlur(cv2.copyMakeBorder(shadow, pad, pad, 0, 0, cv2.BORDER_WRAP),
-                                  (0, 0), 1.2)[pad:-pad]
-    # detail: paving everywhere, sleepers across the tracks of ballast beds
-    detail = np.roll(tiles["paving"], (shift_s, shift_d), (0, 1)).copy()
+    # detail beside the asphalt: paving stones, sleepers across the tracks of ballast beds
+    col_d = (np.arange(nd) + 0.5) * t - 0.5 * nd * t
+    detail_cols = np.ones(nd, dtype=bool)
+    for st in layout.strips:
+        if look.surfaces[st.surface].features > look.surfaces[st.surface].detail:
+            detail_cols[(col_d >= st.d0) & (col_d < st.d1)] = False
+    surface = np.where(detail_cols[None, :], shifted("paving"), feat)
     ballast = tiles["ballast"]
     for tc in layout.tracks_m:
         on = [st for st in layout.strips if st.d0 <= tc < st.d1 and st.surface == "gravel"]
@@ -375,11 +401,20 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
             continue
         c0 = int(np.clip((tc - 1.3) / t + nd / 2, 0, nd))
         c1 = int(np.clip((tc + 1.3) / t + nd / 2, 0, nd))
-        pitch = 0.6 / t
-        rows = np.arange(ns)
-        sleeper = (rows % pitch) < (0.25 / t)
-        band = np.where(sleeper[:, None], 168.0, 128.0 + 22.0 * ballast[:, c0:c1])
-        detail[:, c0:c1] = band
-    channels = [feat, shadow, detail]
+        sleeper = (np.arange(ns) % (0.6 / t)) < (0.25 / t)
+        surface[:, c0:c1] = np.where(sleeper[:, None], 168.0, 128.0 + 22.0 * ballast[:, c0:c1])
+    # shadows of the scenery
+    tree = np.zeros(WORLD_TILE, np.float32)
+    solid = np.zeros(WORLD_TILE, np.float32)
+    for poly, kind in shadow_polys:
+        _fill_wrapped(tree if kind == "tree" else solid, poly, 255.0)
+    if tree.any():
+        tree *= shifted("dapple")
+    shadow = np.maximum(tree, solid)
+    if shadow.any():
+        pad = 4
+        shadow = cv2.GaussianBlur(cv2.copyMakeBorder(shadow, pad, pad, 0, 0, cv2.BORDER_WRAP),
+                                  (0, 0), 1.2)[pad:-pad]
+    channels = [grain, wear, surface, shadow]
     return MipTexture([np.clip(c, 0, 255) for c in channels], WORLD_TEXEL_M, n_levels=4,
-                      d_origin_m=0.5 * nd * t)
+                      d_origin_m=0.5 * nd * t, keep_contrast=(True,))

@@ -73,9 +73,7 @@ def emit_car(b: Batch, s: float, d: float, car: Car) -> None:
     key = math.hypot(max(s + 0.3 * L, 0.0), d - b.cam_d)
     d0, d1 = d - W / 2, d + W / 2
     # contact shadow on the road, then the dark underbody with the wheels
-    b.outline(key + 0.05, np.array([(s - 0.2, d0 - 0.15, 0.0), (s + L + 0.2, d0 - 0.15, 0.0),
-                                    (s + L + 0.2, d1 + 0.15, 0.0), (s - 0.2, d1 + 0.15, 0.0)]),
-              (24, 24, 26), DARK)
+    b.ground_quad(key, s - 0.2, s + L + 0.2, d0 - 0.15, d1 + 0.15, (24, 24, 26), DARK)
     rgb = np.asarray(car.rgb, dtype=np.float64)
     glass = 0.25 * rgb + np.array([30.0, 36.0, 44.0])
     if car.kind == "tram":

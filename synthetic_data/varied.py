@@ -41,7 +41,12 @@ from synthetic_data.renderer import (
 )
 from synthetic_data.road import local_to_road, road_affine, road_to_ground
 from synthetic_data.scenarios import Scenario
-from synthetic_data.textures import GroundTexture, fractal_noise, make_world_texture
+from synthetic_data.textures import (
+    GRAIN_STD,
+    GroundTexture,
+    fractal_noise,
+    make_world_texture,
+)
 from synthetic_data.traffic import Car, emit_car, movers_at
 from synthetic_data.world import World
 
@@ -70,7 +75,7 @@ class VariedRenderer(Renderer):
         self.world = world
         self.ego_speed_mps = float(ego_speed_mps)
         look = world.look
-        self.cs = CrossSection(world.layout, look.surfaces)
+        self.cs = CrossSection(world.layout, look.surfaces, face_factor=look.face_factor)
         rng = np.random.default_rng(world.texture_seed)
         shadows = world.scenery.shadows(world.sun.shadow_offset_per_m)
         self.wtex = make_world_texture(world.layout, look, shadows, rng, self.TEXTURE_SEED)
@@ -79,7 +84,7 @@ class VariedRenderer(Renderer):
         self.c_white = torch.tensor(look.white)
         self.c_yellow = torch.tensor(look.yellow)
         self.K = camera_matrix(self.scn)
-        self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad)
+        self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
 
     # ------------------------------------------------------------------ overrides
     def _sky_rows(self, horizon_row: float, spec: FrameSpec) -> torch.Tensor:
@@ -138,11 +143,16 @@ class VariedRenderer(Renderer):
             self._draw_bridges(spec, R, out, occluded)
         mask.masked_fill_(occluded, 0)
         self._post_conditions(spec, out, horizon_row)
-        sigma = math.sqrt(self.world.photometric.noise_sigma ** 2
-                          + (spec.conditions.get("gaussian_noise", 0.0)
-                             * self.fx.gaussian_sigma) ** 2)
         oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-        img = self.response.apply(out, self._noise(sigma)[oy:oy + H, ox:ox + W])
+        img = self.response.apply(out, self._noise(self.world.photometric.noise_sigma)[
+            oy:oy + H, ox:ox + W])
+        extra = spec.conditions.get("gaussian_noise", 0.0) * self.fx.gaussian_sigma
+        if extra:
+            # the condition's noise on the delivered frame (after blur and compression)
+            oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
+            noisy = torch.from_numpy(img).to(torch.float32).add_(
+                self.noise_bank[oy:oy + H, ox:ox + W], alpha=255.0 * extra).add_(0.5)
+            img = noisy.clamp_(0.0, 255.0).to(torch.uint8).numpy()
         if spec.conditions.get("salt_pepper"):
             rng = spec.rng
             n = int(self.fx.salt_pepper_fraction * min(spec.conditions["salt_pepper"], 2.0)
@@ -151,7 +161,7 @@ class VariedRenderer(Renderer):
             img.reshape(-1, 3)[idx] = ((rng.random(n) < 0.5) * 255).astype(np.uint8)[:, None]
         occ = occluded.numpy()
         if ego is not None:
-            ego &= ~occ
+            ego.occluded = occ
         return Rendered(img, mask.numpy(), occ, None if alpha_full is None else
                         alpha_full.numpy(), Hgi, ego)
 
@@ -172,147 +182,115 @@ class VariedRenderer(Renderer):
               + (self.u * float(Q[1, 0]))[None]).mul_(inv_w)
         del inv_w
         k = pose.curvature_inv_m
-        # the raised plane beyond each kerb: the ray meets it (1 - e) of the way to the road
-        raised_d = {}
-        for kerb in layout.kerbs:
-            e = kerb.height_m / c.height_m
-            if e not in raised_d:
-                qt1 = torch.mul(qt, 1.0 - e)
-                qn1 = torch.mul(qn, 1.0 - e).add_(e * pose.offset_m)
-                raised_d[e] = lateral_only(qt1, qn1, k)
+        d1 = None
+        if layout.kerbs:
+            # the raised plane beyond the kerbs (one step height per road): the ray meets
+            # it (1 - e) of the way to the road
+            e = layout.kerbs[0].height_m / c.height_m
+            d1 = lateral_only(torch.mul(qt, 1.0 - e),
+                              torch.mul(qn, 1.0 - e).add_(e * pose.offset_m), k)
         s, d = local_to_road(qt, qn, k)
-        col = np.array([c.cx, 0.0])
         rows = np.arange(r0, self.H, dtype=np.float64)
-        pts = np.stack([np.full_like(rows, col[0]), rows, np.ones_like(rows)])
-        g = Hf @ pts
-        wz = np.maximum(g[2], W_MIN)
-        z_row = g[1] / wz
+        g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
+        z_row = g[1] / np.maximum(g[2], W_MIN)
         fw_s_row = np.abs(np.gradient(z_row)) + z_row / c.fx * abs(math.sin(pose.heading_rad))
         fw_s_row = np.maximum(fw_s_row, 1e-3)
         fw = torch.empty_like(d)
-        fw[:, :-1] = d[:, 1:] - d[:, :-1]
+        torch.sub(d[:, 1:], d[:, :-1], out=fw[:, :-1])
         fw[:, -1] = fw[:, -2]
         fw.abs_()
         dv = torch.empty_like(d)
-        dv[:-1] = d[1:] - d[:-1]
+        torch.sub(d[1:], d[:-1], out=dv[:-1])
         dv[-1] = dv[-2]
-        fw.add_(dv.abs_())
+        fw.add_(dv.abs_()).clamp_(min=1e-4)
         del dv
-        fw.clamp_(min=1e-4)
-        ifw = torch.reciprocal(fw)
-        # -- cross-section lookup: road plane, raised plane beyond kerbs, kerb faces
-        lv = self.cs.level(fw)
-        idx = self.cs.index(d, fw, lv)
-        face = None
+        cs = self.cs
+        # -- the cross-section: colour, paint and mask values by d (and by d on the raised
+        #    plane where the ray meets it beyond a kerb)
+        lv = cs.level(fw)
+        base = cs.base_index(d)
+        ids = cs.lookup_ids(base)
+        idx = base.add_(lv)
         raised_any = None
-        kerb_masks = []
-        for kerb in layout.kerbs:
-            d1 = raised_d[kerb.height_m / c.height_m]
-            kb = kerb.offset_m
-            if kerb.side > 0:
-                raised = d1 >= kb
-                c0 = torch.sub(d, kb).mul_(ifw).add_(0.5).clamp_(0.0, 1.0)
-                c1 = torch.sub(d1, kb).mul_(ifw).add_(0.5).clamp_(0.0, 1.0)
-                kmask = (d >= torch.sub(kb, fw)) & ~raised
-            else:
-                raised = d1 <= kb
-                c0 = torch.sub(kb, d).mul_(ifw).add_(0.5).clamp_(0.0, 1.0)
-                c1 = torch.sub(kb, d1).mul_(ifw).add_(0.5).clamp_(0.0, 1.0)
-                kmask = (d <= torch.add(fw, kb)) & ~raised
-            kerb_masks.append((kerb, kmask))
-            ridx = self.cs.index(d1, fw, lv, raised=True)
-            idx = torch.where(raised, ridx, idx)
-            # brightness of the face relative to the lit road (the sun's side)
-            ff = look.face_factor[0] if kerb.side < 0 else look.face_factor[1]
-            fc = c0.sub_(c1).clamp_(0.0, 1.0).mul_(ff - 1.0)
-            face = fc if face is None else face.add_(fc)
-            raised_any = raised if raised_any is None else raised_any.logical_or_(raised)
-        albedo = [self.cs.lookup(idx, ch) for ch in ("r", "g", "b")]
-        grain_w = self.cs.lookup(idx, "grain")
-        feat_w = self.cs.lookup(idx, "features")
-        detail_w = self.cs.lookup(idx, "detail")
-        del idx, lv
-        # -- markings (the plain renderer's analytic coverage)
-        D = d * ifw
+        if d1 is not None:
+            for kerb in layout.kerbs:
+                raised = (d1 >= kerb.offset_m) if kerb.side > 0 else (d1 <= kerb.offset_m)
+                raised_any = raised if raised_any is None else raised_any.logical_or_(raised)
+            ridx = cs.base_index(d1).add_(lv).add_(cs.raised_offset)
+            idx = torch.where(raised_any, ridx, idx)
+            ids.masked_fill_(raised_any, 0)
+            del ridx
+        del lv
+        albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
         s_world = s.add_(pose.s_m)
-        paint: dict[str, torch.Tensor] = {}
-        a_cache: dict[float, torch.Tensor] = {}
-        dash_cache: dict[tuple, torch.Tensor] = {}
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
-        in_view = self._markings_in_view(layout, pose, Hgi)
-        for m in layout.markings:
-            if m.id not in in_view:
-                continue
-            A = a_cache.get(m.width_m)
-            if A is None:
-                A = a_cache[m.width_m] = torch.mul(ifw, m.width_m / 2).add_(0.5)
-            cov = torch.sub(D, ifw, alpha=m.offset_m).abs_()
-            cov = torch.sub(A, cov, out=cov).clamp_(0.0, 1.0)
-            if m.dashed:
-                key = (m.dash_m, m.gap_m, m.phase_m)
-                dash = dash_cache.get(key)
-                if dash is None:
-                    dash = dash_cache[key] = self._dash_coverage(s_world, m, ifw_s, fw_s_row)
-                cov.mul_(dash)
-            mask[r0:].masked_fill_(cov >= 0.5, m.id)
-            if m.color in paint:
-                paint[m.color].add_(cov)
-            else:
-                paint[m.color] = cov
-        del D, a_cache, dash_cache
-        # -- textures: grain / wear / snow / ruts (scaled per sequence) and the world tile
-        z_mip = z_row
-        level_rows = torch.from_numpy(self.tex.level_for_footprint(
-            self._footprint_rows(z_mip, fw_s_row) / look.grain_scale))[:, None]
-        period = self.tex.period_s_m * look.grain_scale
-        s_tex = torch.sub(s_world, math.floor(pose.s_m / period) * period).mul_(
-            1.0 / look.grain_scale)
-        d_tex = torch.mul(d, 1.0 / look.grain_scale)
-        packed = self.tex.sample(s_tex, d_tex, level_rows)
-        fade = self._grain_fade(z_row, fw_s_row)[:, None] / 0.16
-        grain = torch.bitwise_and(packed, 255).to(torch.float32)
-        grain.mul_(torch.from_numpy(fade / 255.0)).sub_(torch.from_numpy(fade * 0.5))
-        wlev = torch.from_numpy(self.wtex.level_for_footprint(
-            self._footprint_rows(z_row, fw_s_row)))[:, None]
-        wp = self.wtex.sample(s_world, d, wlev)
+        white = cs.lookup(idx, "solid")
+        dash = None
+        if cs.dash_pattern is not None:
+            dash = self._dash_coverage(s_world, cs.dash_pattern, ifw_s, fw_s_row)
+            white.addcmul_(cs.lookup(idx, "dash"), dash)
+        paint = {"white": white}
+        if cs.has_yellow:
+            paint["yellow"] = cs.lookup(idx, "yellow")
+        # -- textures, every other column (the texels are wider than two pixels up close,
+        #    and far away the mip level is one up): grain, wear, surface, shadow
+        fp = self._footprint_rows(z_row, fw_s_row)
+        wlev = torch.from_numpy(self.wtex.level_for_footprint(2.0 * fp))[:, None]
+        half_s, half_d = s_world[:, ::2], d[:, ::2]
+        wp = self.wtex.sample(half_s, half_d, wlev)
+        half_idx = idx[:, ::2].contiguous()
+        fade = self._grain_fade(z_row, fw_s_row)[:, None] / (GRAIN_STD / 255.0)
+        grain = torch.bitwise_and(wp, 255).to(torch.float32)
+        grain.sub_(128.0).mul_(torch.from_numpy(fade / 255.0))
+        shade = grain.mul_(self.cs.lookup(half_idx, "grain")).add_(1.0)
+        surf = torch.bitwise_right_shift(wp, 16).bitwise_and_(255).to(torch.float32)
+        surf.sub_(128.0).mul_(self.cs.lookup(half_idx, "surface")).mul_(1.0 / 128.0).add_(1.0)
+        shade.mul_(surf)
+        shadow = torch.bitwise_right_shift(wp, 24).bitwise_and_(255).to(torch.float32)
+        shade.mul_(shadow.mul_(-world.sun.shadow_darkness / 255.0).add_(1.0))
+        del surf, shadow, half_idx
         # -- paint wear (the world's and the worn condition's) and snow cover
         worn = cond.get("worn", 0.0)
         snow = cond.get("snow", 0.0)
-        fade_p = look.paint_fade + fxs.worn_fade * worn
-        patchy = look.paint_patchy + fxs.worn_patchy * worn
+        # (worn:k asks for at least the condition's wear: the world may have more)
+        fade_p = max(look.paint_fade, fxs.worn_fade * worn)
+        patchy = max(look.paint_patchy, fxs.worn_patchy * worn)
         alpha = None
         if fade_p > 0 or patchy > 0:
-            wear = GroundTexture.channel(packed, 1)
-            alpha = wear.mul_(-patchy).add_(1.0 - fade_p).clamp_(0.0, 1.0)
+            wear = torch.bitwise_right_shift(wp, 8).bitwise_and_(255).to(torch.float32)
+            alpha = wear.mul_(-patchy / 255.0).add_(1.0 - fade_p).clamp_(0.0, 1.0)
+        packed = soft = None
         if snow:
+            # snow cover and ruts come from the plain ground texture
+            level_rows = torch.from_numpy(self._mip_rows(z_row, fw_s_row))[:, None]
+            s_tex = torch.sub(half_s, math.floor(pose.s_m / self.tex.period_s_m)
+                              * self.tex.period_s_m)
+            packed = self.tex.sample(s_tex, half_d, level_rows)
             cover = GroundTexture.channel(packed, 2)
             paint_keep = cover.mul(-fxs.snow_paint_cover * min(snow, 1.0) * 1.6).add_(
                 1.0 + 0.3 * fxs.snow_paint_cover * min(snow, 1.0)).clamp_(0.0, 1.0)
-            alpha = paint_keep if alpha is None else alpha.mul_(paint_keep)
+            # whichever leaves less paint, the wear or the slush over it
+            alpha = paint_keep if alpha is None else torch.minimum(alpha, paint_keep, out=alpha)
+            soft = self.tex.sample(s_tex, half_d, (level_rows + 2).clamp_(
+                max=self.tex.n_levels - 1))
+        del wp
+        shade = _double_columns(shade, self.W)
+        # -- the mask: ids from the table; dashed paint only on the dashes, worn or snowed
+        #    paint not at all; kerbs (and everything else) unaffected
+        kind = torch.from_numpy(cv2.LUT(ids.numpy(), cs.paint_lut))
+        if dash is not None:
+            ids.masked_fill_((kind == 2) & (dash < 0.5), 0)
         if alpha is not None:
+            alpha = _double_columns(alpha, self.W)
             for cv in paint.values():
                 cv.mul_(alpha)
-            mask[r0:].masked_fill_(alpha < fxs.paint_visible_alpha, 0)
-        # kerbs after the paint's wear: a kerb does not fade
-        for kerb, kmask in kerb_masks:
-            mask[r0:].masked_fill_(kmask, kerb.id)
-        # -- shading
-        shade = grain.mul_(grain_w).add_(1.0)
-        feat = torch.bitwise_and(wp, 255).to(torch.float32).sub_(128.0).mul_(1.0 / 128.0)
-        shade.addcmul_(shade, feat.mul_(feat_w))
-        det = torch.bitwise_right_shift(wp, 16).bitwise_and_(255).to(torch.float32)
-        det.sub_(128.0).mul_(1.0 / 128.0)
-        shade.addcmul_(shade, det.mul_(detail_w))
-        shadow = torch.bitwise_right_shift(wp, 8).bitwise_and_(255).to(torch.float32)
-        shade.mul_(shadow.mul_(-world.sun.shadow_darkness / 255.0).add_(1.0))
-        del feat, det, shadow, grain_w, feat_w, detail_w
-        if face is not None:
-            shade.mul_(face.add_(1.0))
+            ids.masked_fill_((kind > 0) & (alpha < fxs.paint_visible_alpha), 0)
+        mask[r0:] = ids
         road = None
         if cond.get("shadow") or cond.get("rain") or snow:
             mid = 0.5 * (layout.asphalt_left_m + layout.asphalt_right_m)
             half = 0.5 * (layout.asphalt_right_m - layout.asphalt_left_m)
-            road = torch.sub(d, mid).abs_().mul_(-1.0).add_(half).mul_(ifw).add_(0.5)
+            road = torch.sub(d, mid).abs_().mul_(-1.0).add_(half).div_(fw).add_(0.5)
             road.clamp_(0.0, 1.0)
             if raised_any is not None:
                 road.masked_fill_(raised_any, 0.0)
@@ -323,34 +301,31 @@ class VariedRenderer(Renderer):
         hz = self._haze_rows(spec, z_row)
         # -- colour, planar: (albedo + paint) * shade (* (1 - haze) + haze colour)
         colours = {"white": self.c_white, "yellow": self.c_yellow}
-        planes = []
         for ch in range(3):
             a = albedo[ch]
             for name, cv in paint.items():
                 # a + cov * (paint - a)
                 a.addcmul_(cv, torch.sub(float(colours[name][ch]), a))
-            planes.append(a)
         rgb = out[r0:]
         if snow:
             for ch in range(3):
-                planes[ch].mul_(shade)
-                rgb[..., ch] = planes[ch]
-            soft = self.tex.sample(s_tex, d_tex, (level_rows + 2).clamp_(
-                max=self.tex.n_levels - 1))
+                torch.mul(albedo[ch], shade, out=rgb[..., ch])
+            soft = _double_columns_int(soft, self.W)
             self._snow(spec, soft, d, road, layout, shade, rgb)
             if hz is not None:
                 far = self._fog_colour(spec)
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
-        else:
-            if hz is not None:
-                shade.mul_(torch.sub(1.0, hz)[:, None])
-                far = self._fog_colour(spec)
+        elif hz is not None:
+            shade.mul_(torch.sub(1.0, hz)[:, None])
+            far = self._fog_colour(spec)
             for ch in range(3):
-                p = planes[ch].mul_(shade)
-                if hz is not None:
-                    p.add_(hz[:, None] * float(far[ch]))
-                rgb[..., ch] = p
+                torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], shade,
+                              out=rgb[..., ch])
+        else:
+            for ch in range(3):
+                torch.mul(albedo[ch], shade, out=rgb[..., ch])
         # -- anti-aliased horizon
+        gcov = None
         if w_raw_band is not None:
             grad = abs(float(Hf[2, 0])) + abs(float(Hf[2, 1]))
             gcov = w_raw_band.mul_(1.0 / grad).add_(0.5).clamp_(0.0, 1.0)
@@ -358,18 +333,13 @@ class VariedRenderer(Renderer):
             sky_b = sky_rows[r0:r0 + gcov.shape[0]][:, None, :]
             band.sub_(sky_b).mul_(gcov[..., None]).add_(sky_b)
             mask[r0:r0 + gcov.shape[0]].masked_fill_(gcov < 0.5, 0)
-        # -- the ego lane's area: between its borders, on the road plane
+        # -- the ego lane's area (between its borders, on the road plane), made on demand
         ego = None
         left = [b for b in layout.boundaries if b.role == "ego_left"]
         right = [b for b in layout.boundaries if b.role == "ego_right"]
         if left and right:
-            inside = (d > left[0].offset_m) & (d < right[0].offset_m)
-            if raised_any is not None:
-                inside &= ~raised_any
-            ego = np.zeros((self.H, self.W), dtype=bool)
-            ego[r0:] = inside.numpy()
-            if w_raw_band is not None:
-                ego[r0:r0 + gcov.shape[0]] &= (gcov >= 0.5).numpy()
+            ego = _EgoArea(d, raised_any, gcov, r0, (self.H, self.W), left[0].offset_m,
+                           right[0].offset_m)
         alpha_full = None
         if alpha is not None:
             alpha_full = torch.ones((self.H, self.W), dtype=torch.float32)
@@ -422,7 +392,7 @@ class VariedRenderer(Renderer):
                 emit_car(batch, rel, veh.d_m, Car(kind, 12.0 if kind == "truck" else 4.5,
                                                   veh.width_m, veh.height_m, veh.colour))
         img = out.numpy()
-        batch.draw(img, obj, pose, self.K, R, haze=self._haze_fn(spec))
+        a, b = batch.draw(img, obj, pose, self.K, R, haze=self._haze_fn(spec))
         for line in world.scenery.wire_lines(pose.s_m):
             x, z = road_to_ground(line[:, 0], line[:, 1], pose)
             P = np.stack([x, self.scn.camera.height_m - line[:, 2], z], axis=1) @ R.T
@@ -431,26 +401,56 @@ class VariedRenderer(Renderer):
             q = P @ self.K.T
             uv = np.rint(q[:, :2] / q[:, 2:3] * 16).astype(np.int32)
             cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
-        rows = np.nonzero(obj.any(axis=1))[0]
-        if len(rows):
-            a, b = int(rows[0]), int(rows[-1]) + 1
-            amp = torch.from_numpy(_MATERIAL_AMP[obj[a:b]])
+        if b > a:
+            # texture by material (foliage, facades, ...): out *= 1 + amp * noise
+            amp = torch.from_numpy(cv2.LUT(obj[a:b], _MATERIAL_LUT)).to(torch.float32)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-            tex = self.object_noise[oy + a:oy + b, ox:ox + self.W]
-            out[a:b].mul_(amp.mul_(tex).add_(1.0)[..., None])
+            amp.mul_(self.object_noise[oy + a:oy + b, ox:ox + self.W]).add_(1.0)
+            out[a:b].mul_(amp[..., None])
 
     def _haze_fn(self, spec: FrameSpec):
         k, dist = self._haze_params(spec)
-        fog = tuple(float(v) for v in self._fog_colour(spec))
         if k <= 0:
             return None
-
-        def haze(z_m: float):
-            return k * (1.0 - math.exp(-max(z_m, 0.0) / dist)), fog
-        return haze
+        return k, dist, tuple(float(v) for v in self._fog_colour(spec))
 
 
-_MATERIAL_AMP = np.asarray(MATERIAL_TEXTURE, dtype=np.float32)
+# material code -> texture amplitude in 1/510 steps (cv2.LUT works on uint8)
+_MATERIAL_LUT = np.zeros(256, dtype=np.uint8)
+_MATERIAL_LUT[:len(MATERIAL_TEXTURE)] = np.rint(np.asarray(MATERIAL_TEXTURE) * 510.0)
+
+
+class _EgoArea:
+    """The ego lane's area, computed from the frame's lateral coordinates when asked for
+    (``np.asarray(area)``): (H, W) bool, the road plane between the ego lane's borders,
+    below the horizon, not occluded."""
+
+    def __init__(self, d, raised, gcov, r0, shape, left_m, right_m):
+        self.d, self.raised, self.gcov, self.r0, self.shape = d, raised, gcov, r0, shape
+        self.left_m, self.right_m = left_m, right_m
+        self.occluded = None
+
+    def __array__(self, dtype=None, copy=None):
+        inside = (self.d > self.left_m) & (self.d < self.right_m)
+        if self.raised is not None:
+            inside &= ~self.raised
+        out = np.zeros(self.shape, dtype=bool)
+        out[self.r0:] = inside.numpy()
+        if self.gcov is not None:
+            out[self.r0:self.r0 + self.gcov.shape[0]] &= (self.gcov >= 0.5).numpy()
+        if self.occluded is not None:
+            out &= ~self.occluded
+        return out if dtype is None else out.astype(dtype)
+
+
+def _double_columns(x: torch.Tensor, width: int) -> torch.Tensor:
+    """(h, ceil(width / 2)) sampled every other column -> (h, width), each value twice."""
+    h, n = x.shape
+    return x[:, :, None].expand(h, n, 2).reshape(h, 2 * n)[:, :width]
+
+
+def _double_columns_int(x: torch.Tensor, width: int) -> torch.Tensor:
+    return _double_columns(x, width).contiguous()
 
 
 def _object_noise(h: int, w: int) -> torch.Tensor:

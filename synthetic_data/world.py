@@ -198,7 +198,7 @@ def _look(scn: Scenario, layout: RoadLayout, rng: np.random.Generator, sun: Sun)
     tree = tuple(float(v) for v in np.array([50.0, 68.0, 44.0]) * rng.uniform(0.7, 1.3))
     light = sun.lighting
     return Look(surfaces=surfaces, white=white, yellow=yellow,
-                paint_fade=0.7 * wear, paint_patchy=float(rng.uniform(0.2, 0.9)) * wear,
+                paint_fade=0.45 * wear, paint_patchy=float(rng.uniform(0.2, 0.7)) * wear,
                 grain_scale=float(np.exp(rng.uniform(np.log(0.6), np.log(1.8)))),
                 feature_amp=feat, seams_bright=seam_bright,
                 sky_top=tuple(float(v) for v in top), sky_horizon=tuple(float(v) for v in hor),
