@@ -28,13 +28,23 @@ def camera_record(scn: Scenario, spec: FrameSpec) -> dict[str, float]:
             "yaw": float(spec.yaw), "roll": float(spec.roll), "height_m": c.height_m}
 
 
+def _samples(length_m: float, coarse: bool) -> np.ndarray:
+    """Arc lengths along a line: every 0.1 m (the plain world, as it always was), or in the
+    varied world every 0.1 m up to 10 m, 0.2 m up to 30 m and 0.4 m beyond (a row of the
+    image spans more road further away)."""
+    if not coarse:
+        return np.arange(0.0, length_m, 0.1)
+    return np.concatenate([np.arange(0.0, 10.0, 0.1), np.arange(10.0, 30.0, 0.2),
+                           np.arange(30.0, length_m, 0.4)])
+
+
 def _polyline(scn: Scenario, spec: FrameSpec, m: Marking | Kerb, r: Rendered,
               effects: Effects) -> tuple[list[list[float]], list[float] | None]:
     c, bev, road = scn.camera, scn.bev, scn.road
     W, H = c.image_size
     kerb = isinstance(m, Kerb)
     z_far = road.label_z_max_m or 1.5 * bev.z_far_m
-    s = np.arange(0.0, z_far * 1.5 + 10.0, 0.1)
+    s = _samples(z_far * 1.5 + 10.0, scn.world == "varied")
     x, z = road_to_ground(s, np.full_like(s, m.offset_m), spec.pose)
     # bird's-eye polynomial over the view's range
     fit = (z >= bev.z_near_m) & (z <= bev.z_far_m)

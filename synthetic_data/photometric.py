@@ -53,6 +53,12 @@ class CameraResponse:
         self.lut = np.clip(np.rint(255.0 * levels ** (1.0 / photo.gamma)), 0, 255).astype(
             np.uint8)
 
+    def _buffers(self, shape) -> tuple[np.ndarray, np.ndarray]:
+        bufs = getattr(self, "_bufs", None)
+        if bufs is None or bufs[0].shape != tuple(shape):
+            bufs = self._bufs = (np.empty(shape, np.uint8), np.empty(shape, np.uint8))
+        return bufs
+
     def apply(self, out: torch.Tensor, noise: torch.Tensor | None) -> np.ndarray:
         """``out`` (H, W, 3) float32 0-255 (consumed) -> (H, W, 3) uint8 RGB.
 
@@ -65,13 +71,17 @@ class CameraResponse:
         if self.glare_map is not None:
             out.add_(self.glare_map)
         # saturating cast in one pass (|x|: the few values the noise pushes below 0 come
-        # back as 0-2 instead of 0)
-        img = cv2.convertScaleAbs(out.numpy())
-        img = cv2.LUT(img, self.lut)
+        # back as 0-2 instead of 0); the stages write into buffers kept between frames
+        a, b = self._buffers(out.shape)
+        cv2.convertScaleAbs(out.numpy(), dst=a)
+        cv2.LUT(a, self.lut, dst=b)
+        img = b
         p = self.p
         if p.blur_sigma_px > 0.3:
             k = 3 if p.blur_sigma_px <= 0.8 else 5
-            img = cv2.GaussianBlur(img, (k, k), p.blur_sigma_px)
+            img = cv2.GaussianBlur(b, (k, k), p.blur_sigma_px, dst=a)
+        if p.codec == "none":
+            return img.copy()          # the caller keeps the frame: not the buffer
         if p.codec == "jpeg":
             img = _jpeg(img, p.quality)
         elif p.codec == "video":

@@ -1,19 +1,22 @@
 """Solid objects over the ground (varied world): boxes, upright panels and outlines in
 road coordinates, drawn far to near with OpenCV.
 
-A vertex is ``(s, d, y)``: metres ahead of the camera along the road, right of the ego lane
-centre-line, and above the road. Each frame maps the vertices onto the road's arc
-(:func:`~synthetic_data.road.road_to_ground`), so a building or a parked car follows the
-bend it stands on, clips the polygons at 0.5 m in front of the camera and fills them in
-painter's order. Every filled pixel gets the primitive's material code in an object buffer:
-the renderer marks those pixels occluded (labels behind them drop out) and gives each
-material its own texture.
+A vertex is ``(s, d, y)``: metres along the road, right of the ego lane centre-line, and
+above the road. A :class:`ShapeBuilder` collects an object's faces once per sequence (a
+building, a parked car) or once per vehicle (moving traffic, placed at ``s = 0``); the
+frozen :class:`Shapes` are then drawn each frame by :func:`draw`, which picks the faces
+the camera sees, maps the vertices onto the road's arc
+(:func:`~synthetic_data.road.road_to_ground`, so a building follows the bend it stands
+on), clips them 0.5 m in front of the camera and fills them in painter's order. All of it
+is array work; only the fills loop in Python.
 
-Faces are lit by the frame's sun: a face's colour is its albedo times
+Every filled pixel below the horizon gets its material code in an object buffer (the
+renderer marks those pixels occluded, so labels behind them drop out); foliage gets it
+everywhere (it is textured).
+
+Faces are lit by the sequence's sun: a face's colour is its albedo times
 ``(ambient + sun * max(0, n . L)) / (ambient + sun * sin(elevation))``, relative to the
 lit ground (so the exposure of the ground and of the objects agree).
-
-Quads are projected, culled and hazed as arrays; only the fills loop in Python.
 """
 
 from __future__ import annotations
@@ -28,14 +31,19 @@ from synthetic_data.road import RoadPose, road_to_ground
 
 # material codes of the object buffer (0: nothing drawn)
 SOLID, FOLIAGE, FACADE, GLASS, METAL, DARK = 1, 2, 3, 4, 5, 6
-# relative texture amplitude of each material (index = code)
-MATERIAL_TEXTURE = (0.0, 0.05, 0.42, 0.09, 0.05, 0.05, 0.03)
+# relative texture amplitude of each material (index = code): foliage only (the image-space
+# texture costs a pass over the pixels it covers)
+MATERIAL_TEXTURE = (0.0, 0.0, 0.42, 0.0, 0.0, 0.0, 0.0)
+TEXTURED = (FOLIAGE,)
 Z_NEAR_M = 0.5
 SUBPIXEL_BITS = 4
-MIN_AREA_PX = 0.3            # quads smaller than this (bounding box) are not drawn
-# the six box normals: -s, +s, -d, +d, +y, -y
+MIN_AREA_PX = 0.3            # faces smaller than this (bounding box) are not drawn
+# face orientations: towards -s, +s, -d, +d, +y, -y, and "always drawn"
+BACK, FRONT, LEFT, RIGHT, TOP, BOTTOM, ANY = range(7)
 NORMALS = ((-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 1.0, 0.0),
-           (0.0, 0.0, 1.0), (0.0, 0.0, -1.0))
+           (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), None)
+OUTLINE_VERTS = 18
+NEVER = 1e9
 
 
 @dataclass(frozen=True)
@@ -51,174 +59,277 @@ class Lighting:
         return Lighting((ce * math.cos(azimuth_rad), ce * math.sin(azimuth_rad),
                          math.sin(elevation_rad)), sun, 1.0 - sun)
 
-    def factor(self, normal: tuple[float, float, float]) -> float:
+    def factor(self, normal: tuple[float, float, float] | None) -> float:
         """Brightness of a surface with this normal relative to the lit road."""
+        if normal is None:
+            return 1.0
         ls, ld, ly = self.towards_sun
         ndotl = max(0.0, normal[0] * ls + normal[1] * ld + normal[2] * ly)
         return (self.ambient + self.sun * ndotl) / (self.ambient + self.sun * max(ly, 0.05))
 
 
-class Batch:
-    """The primitives of one frame: add them in any order, then :meth:`draw` them.
+class ShapeBuilder:
+    """Collects faces. Each face carries its orientation and plane (to decide per frame
+    whether the camera sees it), its object's reference point and painter's bias, and a
+    level-of-detail window: drawn while ``lo <= ref + offset < hi`` (metres ahead)."""
 
-    ``key`` orders objects (larger is drawn first: use the distance); primitives of one
-    object keep the order they were added in.
-    """
-
-    def __init__(self, camera_d_m: float, camera_h_m: float, lighting: Lighting):
-        self.cam_d, self.cam_h, self.light = camera_d_m, camera_h_m, lighting
+    def __init__(self, lighting: Lighting):
+        self.light = lighting
         self.face_light = tuple(lighting.factor(n) for n in NORMALS)
-        self.quads: list[tuple] = []        # 12 vertex floats
-        self.quad_info: list[tuple] = []    # key, r, g, b, material
-        self.outlines: list[tuple] = []     # key, order, verts (n, 3), rgb, material
+        self.quads: list[tuple] = []
+        self.info: list[tuple] = []      # face, plane, r, g, b, material, ks, kd, bias,
+        #                                  lod_ref, lod_lo, lod_hi, s_min, s_max
+        self.outlines: list[np.ndarray] = []
+        self.outline_info: list[tuple] = []
+        self.key = (0.0, 0.0, 0.0)
+        self.lod = (0.0, -NEVER, NEVER)
 
-    def box(self, key: float, s0: float, s1: float, d0: float, d1: float, y0: float,
-            y1: float, rgb, material: int = SOLID, top_rgb=None, top: bool = True) -> None:
-        """An axis-aligned box; only the faces the camera sees are added."""
-        r, g, b = rgb
-        fl = self.face_light
-        q, qi = self.quads, self.quad_info
-        if s0 > 0:                      # the face towards the camera
-            q.append((s0, d0, y0, s0, d1, y0, s0, d1, y1, s0, d0, y1))
-            qi.append((key, r * fl[0], g * fl[0], b * fl[0], material))
-        elif s1 < 0:
-            q.append((s1, d0, y0, s1, d1, y0, s1, d1, y1, s1, d0, y1))
-            qi.append((key, r * fl[1], g * fl[1], b * fl[1], material))
-        if self.cam_d < d0:
-            q.append((s0, d0, y0, s1, d0, y0, s1, d0, y1, s0, d0, y1))
-            qi.append((key, r * fl[2], g * fl[2], b * fl[2], material))
-        elif self.cam_d > d1:
-            q.append((s0, d1, y0, s1, d1, y0, s1, d1, y1, s0, d1, y1))
-            qi.append((key, r * fl[3], g * fl[3], b * fl[3], material))
-        if top and self.cam_h > y1:
-            if top_rgb is not None:
-                r, g, b = top_rgb
-            q.append((s0, d0, y1, s1, d0, y1, s1, d1, y1, s0, d1, y1))
-            qi.append((key, r * fl[4], g * fl[4], b * fl[4], material))
-        elif top and self.cam_h < y0:
-            q.append((s0, d0, y0, s1, d0, y0, s1, d1, y0, s0, d1, y0))
-            qi.append((key, r * fl[5], g * fl[5], b * fl[5], material))
+    def object(self, ks: float, kd: float, bias: float = 0.0) -> None:
+        """Start an object: its faces are ordered by the distance to ``(ks, kd)``."""
+        self.key = (ks, kd, bias)
+        self.lod = (0.0, -NEVER, NEVER)
 
-    def panel_d(self, key: float, s0: float, s1: float, d: float, y0: float, y1: float,
-                rgb, material: int = SOLID) -> None:
-        """An upright rectangle at constant ``d`` (a facade's window, a car's wheel)."""
-        f = self.face_light[2 if self.cam_d < d else 3]
-        self.quads.append((s0, d, y0, s1, d, y0, s1, d, y1, s0, d, y1))
-        self.quad_info.append((key, rgb[0] * f, rgb[1] * f, rgb[2] * f, material))
+    def detail(self, ref: float = 0.0, lo: float = -NEVER, hi: float = NEVER) -> None:
+        """Level of detail for the faces added next (``ref`` in the object's s)."""
+        self.lod = (ref, lo, hi)
 
-    def panel_s(self, key: float, s: float, d0: float, d1: float, y0: float, y1: float,
-                rgb, material: int = SOLID, lit: bool = True) -> None:
-        """An upright rectangle at constant ``s`` facing the camera (a sign, a rear lamp)."""
-        f = self.face_light[0] if lit else 1.0
-        self.quads.append((s, d0, y0, s, d1, y0, s, d1, y1, s, d0, y1))
-        self.quad_info.append((key, rgb[0] * f, rgb[1] * f, rgb[2] * f, material))
+    def _face(self, verts: tuple, face: int, plane: float, rgb, material: int) -> None:
+        f = self.face_light[face]
+        s_vals = verts[0::3]
+        self.quads.append(verts)
+        self.info.append((face, plane, rgb[0] * f, rgb[1] * f, rgb[2] * f, material)
+                         + self.key + self.lod + (min(s_vals), max(s_vals)))
 
-    def ground_quad(self, key: float, s0: float, s1: float, d0: float, d1: float, rgb,
+    def box(self, s0: float, s1: float, d0: float, d1: float, y0: float, y1: float, rgb,
+            material: int, top_rgb=None, top: bool = True,
+            ends: tuple[bool, bool] = (True, True)) -> None:
+        """An axis-aligned box: its side faces, its ends (``ends``: back, front; off for the
+        inner ends of a long object's segments), its top (and bottom, seen from below)."""
+        if ends[0]:
+            self._face((s0, d0, y0, s0, d1, y0, s0, d1, y1, s0, d0, y1), BACK, s0, rgb,
+                       material)
+        if ends[1]:
+            self._face((s1, d0, y0, s1, d1, y0, s1, d1, y1, s1, d0, y1), FRONT, s1, rgb,
+                       material)
+        self._face((s0, d0, y0, s1, d0, y0, s1, d0, y1, s0, d0, y1), LEFT, d0, rgb, material)
+        self._face((s0, d1, y0, s1, d1, y0, s1, d1, y1, s0, d1, y1), RIGHT, d1, rgb, material)
+        if top:
+            self._face((s0, d0, y1, s1, d0, y1, s1, d1, y1, s0, d1, y1), TOP, y1,
+                       rgb if top_rgb is None else top_rgb, material)
+            self._face((s0, d0, y0, s1, d0, y0, s1, d1, y0, s0, d1, y0), BOTTOM, y0, rgb,
+                       material)
+
+    def panel_d(self, s0: float, s1: float, d: float, y0: float, y1: float, rgb,
+                material: int, facing: int) -> None:
+        """An upright rectangle at constant ``d`` seen from the ``facing`` side (-1: from
+        smaller d): a facade's window, a car's wheel."""
+        self._face((s0, d, y0, s1, d, y0, s1, d, y1, s0, d, y1), LEFT if facing < 0 else RIGHT,
+                   d, rgb, material)
+
+    def panel_s(self, s: float, d0: float, d1: float, y0: float, y1: float, rgb,
+                material: int, lit: bool = True) -> None:
+        """An upright rectangle at constant ``s`` seen from behind (a sign, a rear lamp)."""
+        f = 1.0 if lit else 1.0 / self.face_light[BACK]
+        self._face((s, d0, y0, s, d1, y0, s, d1, y1, s, d0, y1), BACK, s,
+                   tuple(c * f for c in rgb), material)
+
+    def ground_quad(self, s0: float, s1: float, d0: float, d1: float, rgb,
                     material: int) -> None:
-        """A flat rectangle on the road (a contact shadow), unlit."""
-        self.quads.append((s0, d0, 0.0, s1, d0, 0.0, s1, d1, 0.0, s0, d1, 0.0))
-        self.quad_info.append((key, float(rgb[0]), float(rgb[1]), float(rgb[2]), material))
+        """A flat rectangle on the road (a contact shadow), unlit, always drawn."""
+        self._face((s0, d0, 0.0, s1, d0, 0.0, s1, d1, 0.0, s0, d1, 0.0), ANY, 0.0, rgb,
+                   material)
 
-    def outline(self, key: float, verts: np.ndarray, rgb, material: int) -> None:
-        """Any simple polygon (n, 3) in road coordinates, unlit (a tree crown)."""
-        # drawn after the quads added before it and before those added after it
-        order = len(self.quads) - 0.5 + 1e-3 * len(self.outlines)
-        self.outlines.append((key, order, np.asarray(verts, dtype=np.float64), tuple(rgb),
-                              material))
+    def outline(self, verts: np.ndarray, rgb, material: int) -> None:
+        """A simple polygon (n <= 18, 3) at constant s seen from behind, unlit."""
+        v = np.asarray(verts, dtype=np.float64)
+        if len(v) < OUTLINE_VERTS:
+            v = np.concatenate([v, np.repeat(v[-1:], OUTLINE_VERTS - len(v), 0)])
+        self.outlines.append(v)
+        self.outline_info.append((float(v[0, 0]), rgb[0], rgb[1], rgb[2], material) + self.key
+                                 + self.lod + (len(self.quads),))
 
-    # ------------------------------------------------------------------ drawing
-    def draw(self, out: np.ndarray, obj: np.ndarray, pose: RoadPose, K: np.ndarray,
-             R: np.ndarray, haze=None) -> tuple[int, int]:
-        """Fill every primitive into ``out`` (H, W, 3) float32 and its material into
-        ``obj`` (H, W) uint8. ``haze = (k, distance_m, rgb)`` fades far primitives.
-        Returns the range of image rows ``[first, last)`` anything was drawn in."""
-        H, W = obj.shape
-        scale = float(1 << SUBPIXEL_BITS)
-        keys: list[float] = []
-        orders: list[float] = []
-        polys: list = []
-        colours: list = []
-        materials: list[int] = []
-        convex: list[bool] = []
-        row_lo, row_hi = H, 0
-        if self.quads:
-            V = np.asarray(self.quads, dtype=np.float64).reshape(-1, 3)
-            info = np.asarray(self.quad_info, dtype=np.float64)
-            P = self._to_camera(V, pose, R).reshape(-1, 4, 3)
-            zc = P[..., 2]
-            front = zc.min(axis=1) >= Z_NEAR_M
-            partial = ~front & (zc.max(axis=1) >= Z_NEAR_M)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                uv = (P @ K.T)[..., :2] / P[..., 2:3]
-            uv = np.nan_to_num(uv, nan=-1e6, posinf=1e6, neginf=-1e6).clip(-1e6, 1e6)
-            lo, hi = uv.min(axis=1), uv.max(axis=1)
-            size = (hi - lo).prod(axis=1)
-            inside = (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
-            keep = np.nonzero(front & inside & (size >= MIN_AREA_PX))[0]
-            rgb = info[:, 1:4]
-            if haze is not None:
-                k, dist, fog = haze
-                zm = np.maximum(zc.mean(axis=1), 0.0)
-                kk = (k * (1.0 - np.exp(-zm / dist)))[:, None]
-                rgb = rgb + kk * (np.asarray(fog) - rgb)
-            if len(keep):
-                ipts = np.rint(uv[keep] * scale).astype(np.int32)
-                polys.extend(ipts)
-                keys.extend(info[keep, 0].tolist())
-                orders.extend(keep.tolist())
-                colours.extend(rgb[keep].tolist())
-                materials.extend(info[keep, 4].astype(int).tolist())
-                convex.extend([True] * len(keep))
-                row_lo = min(row_lo, int(max(lo[keep, 1].min(), 0)))
-                row_hi = max(row_hi, int(min(hi[keep, 1].max() + 1, H)))
-            for i in np.nonzero(partial)[0]:
-                pts = _clip_near(P[i], K)
-                if pts is None:
-                    continue
-                polys.append(np.rint(np.clip(pts, -1e6, 1e6) * scale).astype(np.int32))
-                keys.append(float(info[i, 0]))
-                orders.append(int(i))
-                colours.append(rgb[i].tolist())
-                materials.append(int(info[i, 4]))
-                convex.append(True)
-                row_lo = min(row_lo, int(max(pts[:, 1].min(), 0)))
-                row_hi = max(row_hi, int(min(pts[:, 1].max() + 1, H)))
-        for key, order, verts, rgb_o, material in self.outlines:
-            P = self._to_camera(verts, pose, R)
-            if P[:, 2].min() < Z_NEAR_M:
+    def freeze(self) -> Shapes:
+        return Shapes(self)
+
+
+class Shapes:
+    """Frozen faces of many objects as arrays (see :class:`ShapeBuilder`)."""
+
+    def __init__(self, b: ShapeBuilder):
+        n = len(b.quads)
+        self.verts = np.asarray(b.quads, dtype=np.float64).reshape(n, 4, 3)
+        info = np.asarray(b.info, dtype=np.float64).reshape(n, 14)
+        self.face = info[:, 0].astype(np.int64)
+        self.plane, self.rgb, self.material = info[:, 1], info[:, 2:5], info[:, 5].astype(int)
+        self.ks, self.kd, self.bias = info[:, 6], info[:, 7], info[:, 8]
+        self.lod_ref, self.lod_lo, self.lod_hi = info[:, 9], info[:, 10], info[:, 11]
+        self.s_min, self.s_max = info[:, 12], info[:, 13]
+        self.order = np.arange(n, dtype=np.float64)
+        m = len(b.outlines)
+        self.o_verts = (np.stack(b.outlines) if m else
+                        np.zeros((0, OUTLINE_VERTS, 3)))
+        oi = np.asarray(b.outline_info, dtype=np.float64).reshape(m, 12)
+        self.o_s, self.o_rgb, self.o_material = oi[:, 0], oi[:, 1:4], oi[:, 4].astype(int)
+        self.o_ks, self.o_kd, self.o_bias = oi[:, 5], oi[:, 6], oi[:, 7]
+        self.o_lod_ref, self.o_lod_lo, self.o_lod_hi = oi[:, 8], oi[:, 9], oi[:, 10]
+        self.o_order = oi[:, 11] - 0.5          # just before the next quad of its object
+
+    def visible(self, offset: float, cam_d: float, cam_h: float, d_shift: float = 0.0,
+                near_m: float = -8.0, far_m: float = 170.0) -> np.ndarray:
+        """Indices of the faces the camera can see with the shapes moved ``offset`` along
+        the road (and ``d_shift`` across it)."""
+        f, p = self.face, self.plane
+        sp = p + offset
+        dp = p + d_shift
+        facing = np.select([f == BACK, f == FRONT, f == LEFT, f == RIGHT, f == TOP,
+                            f == BOTTOM], [sp > 0.0, sp < 0.0, cam_d < dp, cam_d > dp,
+                                           cam_h > p, cam_h < p], default=True)
+        ref = self.lod_ref + offset
+        return np.nonzero(facing & (self.s_max + offset > near_m) & (self.s_min + offset
+                                                                    < far_m)
+                          & (ref >= self.lod_lo) & (ref < self.lod_hi))[0]
+
+    def visible_outlines(self, offset: float, near_m: float = 1.0,
+                         far_m: float = 170.0) -> np.ndarray:
+        s = self.o_s + offset
+        ref = self.o_lod_ref + offset
+        return np.nonzero((s > near_m) & (s < far_m) & (ref >= self.o_lod_lo)
+                          & (ref < self.o_lod_hi))[0]
+
+
+@dataclass
+class Placed:
+    """Shapes moved ``offset`` along and ``d_shift`` across the road for this frame."""
+    shapes: Shapes
+    offset: float
+    d_shift: float = 0.0
+
+
+def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
+         cam_h: float, K: np.ndarray, R: np.ndarray, haze=None,
+         horizon_row: float = 0.0) -> tuple[int, int, int, int]:
+    """Fill the visible faces into ``out`` (H, W, 3) float32 and their materials into
+    ``obj`` (H, W) uint8 (below ``horizon_row`` or textured). ``haze = (k, distance_m,
+    rgb)`` fades far faces. Returns the box ``(row0, row1, col0, col1)`` of the textured
+    ones (empty when row1 <= row0)."""
+    H, W = obj.shape
+    cam_d = pose.offset_m
+    verts, rgb, mat, key, order, convex = [], [], [], [], [], []
+    for k, pl in enumerate(placed):
+        sh = pl.shapes
+        i = sh.visible(pl.offset, cam_d, cam_h, pl.d_shift)
+        if len(i):
+            v = sh.verts[i].copy()
+            v[..., 0] += pl.offset
+            v[..., 1] += pl.d_shift
+            verts.append(v)
+            rgb.append(sh.rgb[i])
+            mat.append(sh.material[i])
+            key.append(np.hypot(np.maximum(sh.ks[i] + pl.offset, 0.0),
+                                sh.kd[i] + pl.d_shift - cam_d) + sh.bias[i])
+            order.append(sh.order[i] + 1e6 * k)
+            convex.append(np.ones(len(i), dtype=bool))
+    n_quads = sum(len(v) for v in verts)
+    outlines = []
+    for k, pl in enumerate(placed):
+        sh = pl.shapes
+        j = sh.visible_outlines(pl.offset)
+        if len(j):
+            v = sh.o_verts[j].copy()
+            v[..., 0] += pl.offset
+            v[..., 1] += pl.d_shift
+            outlines.append((v, sh.o_rgb[j], sh.o_material[j],
+                             np.hypot(sh.o_ks[j] + pl.offset, sh.o_kd[j] + pl.d_shift - cam_d)
+                             + sh.o_bias[j], sh.o_order[j] + 1e6 * k))
+    if not n_quads and not outlines:
+        return 0, 0, 0, 0
+    scale = float(1 << SUBPIXEL_BITS)
+    polys, colours, materials, keys, orders, is_convex, bottoms = [], [], [], [], [], [], []
+    if n_quads:
+        V = np.concatenate(verts)
+        P = _to_camera(V.reshape(-1, 3), pose, cam_h, R).reshape(-1, 4, 3)
+        C = np.concatenate(rgb)
+        M = np.concatenate(mat)
+        KEY = np.concatenate(key)
+        ORD = np.concatenate(order)
+        zc = P[..., 2]
+        front = zc.min(axis=1) >= Z_NEAR_M
+        partial = ~front & (zc.max(axis=1) >= Z_NEAR_M)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = (P @ K.T)[..., :2] / P[..., 2:3]
+        uv = np.nan_to_num(uv, nan=-1e6, posinf=1e6, neginf=-1e6).clip(-1e6, 1e6)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        inside = (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
+        keep = np.nonzero(front & inside & ((hi - lo).prod(axis=1) >= MIN_AREA_PX))[0]
+        if haze is not None:
+            hk, dist, fog = haze
+            kk = (hk * (1.0 - np.exp(-np.maximum(zc.mean(axis=1), 0.0) / dist)))[:, None]
+            C = C + kk * (np.asarray(fog) - C)
+        if len(keep):
+            polys.extend(np.rint(uv[keep] * scale).astype(np.int32))
+            colours.extend(C[keep].tolist())
+            materials.extend(M[keep].tolist())
+            keys.extend(KEY[keep].tolist())
+            orders.extend(ORD[keep].tolist())
+            is_convex.extend([True] * len(keep))
+            bottoms.extend(hi[keep, 1].tolist())
+        for i in np.nonzero(partial)[0]:
+            pts = _clip_near(P[i], K)
+            if pts is None:
                 continue
-            uv = (P @ K.T)[:, :2] / P[:, 2:3]
-            if uv[:, 0].max() < 0 or uv[:, 0].min() > W or uv[:, 1].max() < 0 \
-                    or uv[:, 1].min() > H:
-                continue
-            if haze is not None:
-                k, dist, fog = haze
-                kk = k * (1.0 - math.exp(-max(float(P[:, 2].mean()), 0.0) / dist))
-                rgb_o = tuple(c + kk * (f - c) for c, f in zip(rgb_o, fog, strict=True))
-            polys.append(np.rint(uv * scale).astype(np.int32))
-            keys.append(key)
-            orders.append(order)
-            colours.append(rgb_o)
-            materials.append(material)
-            convex.append(False)
-            row_lo = min(row_lo, int(max(uv[:, 1].min(), 0)))
-            row_hi = max(row_hi, int(min(uv[:, 1].max() + 1, H)))
-        if not polys:
-            return 0, 0
-        fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
-        for i in np.lexsort((np.asarray(orders), -np.asarray(keys))).tolist():
-            pts, material = polys[i], materials[i]
-            if convex[i]:
-                fill(out, pts, colours[i], line8, SUBPIXEL_BITS)
+            polys.append(np.rint(np.clip(pts, -1e6, 1e6) * scale).astype(np.int32))
+            colours.append(C[i].tolist())
+            materials.append(int(M[i]))
+            keys.append(float(KEY[i]))
+            orders.append(float(ORD[i]))
+            is_convex.append(True)
+            bottoms.append(float(pts[:, 1].max()))
+    for v, c, m, kk_, oo in outlines:
+        n, nv = v.shape[:2]
+        P = _to_camera(v.reshape(-1, 3), pose, cam_h, R).reshape(n, nv, 3)
+        ok = P[..., 2].min(axis=1) >= Z_NEAR_M
+        uv = (P @ K.T)[..., :2] / np.maximum(P[..., 2:3], 1e-6)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        ok &= (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
+        if haze is not None:
+            hk, dist, fog = haze
+            f = (hk * (1.0 - np.exp(-np.maximum(P[..., 2].mean(axis=1), 0.0) / dist)))[:, None]
+            c = c + f * (np.asarray(fog) - c)
+        for i in np.nonzero(ok)[0]:
+            polys.append(np.rint(uv[i] * scale).astype(np.int32))
+            colours.append(c[i].tolist())
+            materials.append(int(m[i]))
+            keys.append(float(kk_[i]))
+            orders.append(float(oo[i]))
+            is_convex.append(False)
+            bottoms.append(float(hi[i, 1]))
+    if not polys:
+        return 0, 0, 0, 0
+    fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
+    tex = [H, 0, W, 0]
+    low_row = horizon_row - 1.0
+    for i in np.lexsort((np.asarray(orders), -np.asarray(keys))).tolist():
+        pts, material = polys[i], materials[i]
+        textured = material in TEXTURED
+        if is_convex[i]:
+            fill(out, pts, colours[i], line8, SUBPIXEL_BITS)
+            if textured or bottoms[i] >= low_row:
                 fill(obj, pts, material, line8, SUBPIXEL_BITS)
-            else:
-                fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
+        else:
+            fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
+            if textured or bottoms[i] >= low_row:
                 fillp(obj, [pts], material, line8, SUBPIXEL_BITS)
-        return row_lo, row_hi
+        if textured:
+            lo, hi = pts.min(axis=0) >> SUBPIXEL_BITS, pts.max(axis=0) >> SUBPIXEL_BITS
+            tex = [min(tex[0], lo[1]), max(tex[1], hi[1] + 1), min(tex[2], lo[0]),
+                   max(tex[3], hi[0] + 1)]
+    return (max(int(tex[0]), 0), min(int(tex[1]), H), max(int(tex[2]), 0),
+            min(int(tex[3]), W))
 
-    def _to_camera(self, V: np.ndarray, pose: RoadPose, R: np.ndarray) -> np.ndarray:
-        x, z = road_to_ground(V[:, 0], V[:, 1], pose)
-        return np.stack([x, self.cam_h - V[:, 2], z], axis=1) @ R.T
+
+def _to_camera(V: np.ndarray, pose: RoadPose, cam_h: float, R: np.ndarray) -> np.ndarray:
+    x, z = road_to_ground(V[:, 0], V[:, 1], pose)
+    return np.stack([x, cam_h - V[:, 2], z], axis=1) @ R.T
 
 
 def _clip_near(P: np.ndarray, K: np.ndarray) -> np.ndarray | None:

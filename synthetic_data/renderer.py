@@ -69,7 +69,7 @@ class Rendered:
     occluded: np.ndarray   # (H, W) bool: vehicles, pillars, bonnet
     paint_alpha: np.ndarray | None   # (H, W) float32 paint left after wear/snow, or None
     ground_to_image: np.ndarray      # (3, 3) float64
-    ego_area: object = None  # varied world: np.asarray(ego_area) -> (H, W) bool ego lane area
+    areas: dict | None = None  # varied world: "ego", "road" -> np.asarray: (H, W) bool
 
 
 def camera_matrix(scn: Scenario) -> np.ndarray:

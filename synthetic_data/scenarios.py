@@ -138,7 +138,7 @@ class WorldConfig:
     tram_probability: float = 0.35
     rail_gauge_m: float = 1.435
     asphalt_grey: tuple[float, float] = (60.0, 170.0)
-    asphalt_tint: float = 0.06           # +- relative warm/cool tint
+    asphalt_tint: float = 0.04           # +- relative warm/cool tint
     paint_white: tuple[float, float] = (180.0, 255.0)
     paint_wear: tuple[float, float] = (0.0, 0.85)   # fresh .. heavily faded
     yellow_motorway_probability: float = 0.2
@@ -149,11 +149,13 @@ class WorldConfig:
     # camera response
     exposure_gain: tuple[float, float] = (0.5, 1.6)
     gamma: tuple[float, float] = (0.8, 1.25)
-    white_balance: tuple[float, float] = (0.85, 1.15)
-    vignetting: tuple[float, float] = (0.0, 0.45)
+    white_balance: tuple[float, float] = (0.85, 1.15)  # R and B gains (a colour temperature)
+    white_balance_tint: float = 0.04      # +- on G (the green-magenta axis)
+    vignetting: tuple[float, float] = (0.0, 0.3)     # light lost in the corners
     glare_probability: float = 0.25
-    blur_sigma_px: tuple[float, float] = (0.35, 1.2)   # optics / slight defocus
+    blur_sigma_px: tuple[float, float] = (0.2, 1.0)    # optics / slight defocus (< 0.3: none)
     noise_sigma: tuple[float, float] = (0.002, 0.02)
+    fine_texture: tuple[float, float] = (0.04, 0.12)   # per-pixel speckle of the ground
     jpeg_probability: float = 0.4
     jpeg_quality: tuple[int, int] = (40, 95)
     video_probability: float = 0.2        # video-codec blockiness: downscaled, coarse

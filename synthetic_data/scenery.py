@@ -4,9 +4,9 @@ far backdrop on the horizon.
 
 Objects stand at road coordinates ``(s, d)`` that repeat every ``period_m`` along the road
 (the period of the sequence's ground texture, so the shadows drawn into that texture
-fall where the objects stand). Each frame :meth:`Scenery.emit` adds the objects in view to
-a :class:`~synthetic_data.primitives.Batch`; :meth:`Scenery.shadows` gives the shadow
-polygons on the ground for the sun of the sequence.
+fall where the objects stand). Their faces are built once per sequence
+(:class:`~synthetic_data.primitives.ShapeBuilder`); :meth:`Scenery.shadows` gives the
+shadow polygons on the ground for the sun of the sequence.
 """
 
 from __future__ import annotations
@@ -16,7 +16,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from synthetic_data.primitives import DARK, FACADE, FOLIAGE, GLASS, METAL, SOLID, Batch
+from synthetic_data.primitives import (
+    DARK,
+    FACADE,
+    FOLIAGE,
+    GLASS,
+    METAL,
+    NEVER,
+    SOLID,
+    Lighting,
+    Placed,
+    ShapeBuilder,
+    Shapes,
+)
 from synthetic_data.road import RoadLayout
 
 FACADES = ((236, 232, 222), (222, 210, 186), (200, 196, 190), (170, 166, 160),
@@ -48,14 +60,14 @@ def _segments(s0: float, s1: float, step: float):
 
 
 class Scenery:
-    """The sequence's static objects and backdrop."""
+    """The sequence's static objects and backdrop. :meth:`shapes` builds their faces once
+    (for a sun); :meth:`placed` gives the repeats of the period in view at ``s``."""
 
     def __init__(self, objects: list[Obj], wires: list[tuple], period_m: float,
                  backdrop: Backdrop):
         self.objects, self.wires, self.period_m, self.backdrop = objects, wires, period_m, \
             backdrop
-        self._s0 = np.array([o.s0 for o in objects]) if objects else np.zeros(0)
-        self._s1 = np.array([o.s1 for o in objects]) if objects else np.zeros(0)
+        self._shapes: Shapes | None = None
 
     def counts(self) -> dict[str, int]:
         out: dict[str, int] = {}
@@ -63,23 +75,20 @@ class Scenery:
             out[o.kind] = out.get(o.kind, 0) + 1
         return dict(sorted(out.items()))
 
-    def visible(self, s_m: float):
-        """(object, s offset to add) for every repeat of an object in view at ``s_m``."""
-        if not self.objects:
-            return []
+    def shapes(self, lighting: Lighting) -> Shapes:
+        if self._shapes is None:
+            b = ShapeBuilder(lighting)
+            for o in self.objects:
+                BUILD[o.kind](b, o)
+            self._shapes = b.freeze()
+        return self._shapes
+
+    def placed(self, s_m: float, lighting: Lighting) -> list[Placed]:
+        """The period's repeats that may be in view from ``s_m`` (world arc length)."""
         P = self.period_m
         base = math.floor((s_m - VIEW_BEHIND_M) / P) * P
-        out = []
-        for rep in (base, base + P):
-            rel0 = self._s0 + rep - s_m
-            rel1 = self._s1 + rep - s_m
-            for i in np.nonzero((rel1 > -VIEW_BEHIND_M) & (rel0 < VIEW_AHEAD_M))[0]:
-                out.append((self.objects[i], rep - s_m))
-        return out
-
-    def emit(self, batch: Batch, s_m: float) -> None:
-        for o, off in self.visible(s_m):
-            EMIT[o.kind](batch, o, off)
+        sh = self.shapes(lighting)
+        return [Placed(sh, base - s_m), Placed(sh, base + P - s_m)]
 
     def wire_lines(self, s_m: float) -> list[np.ndarray]:
         """Overhead wires in view, each a polyline (n, 3) of (s, d, y) relative to the camera."""
@@ -112,135 +121,148 @@ class Scenery:
         return out
 
 
-# ---------------------------------------------------------------- emitters (per frame)
-def _dist(s: float, d: float) -> float:
-    return math.hypot(max(s, 0.0), d)
+# ---------------------------------------------------------------- faces (once per sequence)
+NEAR_DETAIL_M = 40.0           # long objects: fine segments nearer than this, coarse beyond
 
 
-def _building(b: Batch, o: Obj, off: float) -> None:
-    s0, s1 = o.s0 + off, o.s1 + off
+def _long_boxes(b: ShapeBuilder, s0: float, s1: float, fine: float, fn) -> None:
+    """``fn(a, c, first, last)`` for segments of a long object along the road: ``fine``
+    metres near the camera, 3 x ``fine`` beyond NEAR_DETAIL_M (a chord of the bend, whose
+    error shrinks with distance in the image)."""
+    for a, c in _segments(s0, s1, 3.0 * fine):
+        b.detail(a, NEAR_DETAIL_M, NEVER)
+        fn(a, c, a == s0, c == s1)
+        b.detail(a, -NEVER, NEAR_DETAIL_M)
+        for e, f in _segments(a, c, fine):
+            fn(e, f, e == s0, f == s1)
+    b.detail()
+
+
+def _building(b: ShapeBuilder, o: Obj) -> None:
     side = o.extra["side"]
     front = o.d0 if side > 0 else o.d1
-    key = _dist(0.5 * (max(s0, 0) + max(s1, 0)), front) + 2.0
+    b.object(0.5 * (o.s0 + o.s1), front, 2.0)
     roof = tuple(0.6 * c for c in o.rgb)
-    for a, c in _segments(s0, s1, 12.0):
-        b.box(key, a, c, o.d0, o.d1, 0.0, o.height, o.rgb, FACADE, top_rgb=roof)
-    if min(abs(s0), abs(s1)) > 60.0 or (b.cam_d - front) * side > 0:
-        return
-    # windows: a dark band per floor, facade piers between the windows
+
+    def seg(a, c, first, last):
+        b.box(a, c, o.d0, o.d1, 0.0, o.height, o.rgb, FACADE, top_rgb=roof,
+              ends=(first, last))
+    _long_boxes(b, o.s0, o.s1, 10.0, seg)
+    # windows: a dark band per floor, facade piers between the windows, near only
     floor_h, pitch, win = o.extra["floor_m"], o.extra["pitch_m"], o.extra["window_m"]
     glass = o.extra["glass"]
     n_floors = int(o.height / floor_h)
-    a0, a1 = max(s0 + 0.8, 0.5), s1 - 0.8
+    a0, a1 = o.s0 + 0.8, o.s1 - 0.8
     if a1 - a0 < pitch:
         return
-    for f in range(n_floors):
-        y0 = f * floor_h + 0.9 + (0.4 if f == 0 else 0.0)
-        y1 = min(f * floor_h + floor_h - 0.6, o.height - 0.4)
-        if y1 > y0:
-            for a, c in _segments(a0, a1, 12.0):
-                b.panel_d(key, a, c, front, y0, y1, glass, GLASS)
+    for a, c in _segments(a0, a1, 10.0):
+        b.detail(a, -NEVER, 60.0)
+        for f in range(n_floors):
+            y0 = f * floor_h + 0.9 + (0.4 if f == 0 else 0.0)
+            y1 = min(f * floor_h + floor_h - 0.6, o.height - 0.4)
+            if y1 > y0:
+                b.panel_d(a, c, front, y0, y1, glass, GLASS, -side)
     top = n_floors * floor_h - 0.4
-    for p in np.arange(s0 + 0.8 + win, min(a1, 45.0), pitch):
-        if p > 0.5:
-            b.panel_d(key, p, min(p + pitch - win, a1), front, 0.9, top, o.rgb, FACADE)
+    for p in np.arange(a0 + win, a1, pitch):
+        b.detail(p, -NEVER, 45.0)
+        b.panel_d(p, min(p + pitch - win, a1), front, 0.9, top, o.rgb, FACADE, -side)
+    b.detail()
 
 
-def _hedge(b: Batch, o: Obj, off: float) -> None:
+def _hedge(b: ShapeBuilder, o: Obj) -> None:
     mat = FOLIAGE if o.extra.get("foliage", True) else FACADE
-    for a, c in _segments(o.s0 + off, o.s1 + off, 8.0):
-        key = _dist(0.5 * (max(a, 0) + max(c, 0)), 0.5 * (o.d0 + o.d1))
-        b.box(key, a, c, o.d0, o.d1, 0.0, o.height, o.rgb, mat)
+    b.object(0.5 * (o.s0 + o.s1), 0.5 * (o.d0 + o.d1))
+
+    def seg(a, c, first, last):
+        b.box(a, c, o.d0, o.d1, 0.0, o.height, o.rgb, mat, ends=(first, last))
+    _long_boxes(b, o.s0, o.s1, 8.0, seg)
 
 
-def _tree(b: Batch, o: Obj, off: float) -> None:
-    s = o.s0 + off
-    d = 0.5 * (o.d0 + o.d1)
-    e = o.extra
-    key = _dist(s, d)
+def _tree(b: ShapeBuilder, o: Obj) -> None:
+    s, d, e = o.s0, 0.5 * (o.d0 + o.d1), o.extra
+    b.object(s, d)
     tw = e["trunk_w"]
-    b.box(key, s - tw / 2, s + tw / 2, d - tw / 2, d + tw / 2, 0.0, e["crown_y"],
-          (70, 58, 46), DARK, top=False)
-    if s > 1.5:
-        ang = np.linspace(0, 2 * np.pi, len(e["radii"]), endpoint=False)
-        r = e["crown_r"] * np.asarray(e["radii"])
-        verts = np.stack([np.full_like(ang, s), d + r * np.cos(ang),
-                          e["crown_y"] + 0.85 * r * np.sin(ang)], axis=1)
-        b.outline(key - 0.1, verts, o.rgb, FOLIAGE)
+    b.box(s - tw / 2, s + tw / 2, d - tw / 2, d + tw / 2, 0.0, e["crown_y"], (70, 58, 46),
+          DARK, top=False)
+    ang = np.linspace(0, 2 * np.pi, len(e["radii"]), endpoint=False)
+    r = e["crown_r"] * np.asarray(e["radii"])
+    b.outline(np.stack([np.full_like(ang, s), d + r * np.cos(ang),
+                        e["crown_y"] + 0.85 * r * np.sin(ang)], axis=1), o.rgb, FOLIAGE)
 
 
-def _pole(b: Batch, o: Obj, off: float) -> None:
-    s = o.s0 + off
-    d = 0.5 * (o.d0 + o.d1)
-    w, e = o.d1 - o.d0, o.extra
-    key = _dist(s, d)
-    b.box(key, s - w / 2, s + w / 2, o.d0, o.d1, 0.0, o.height, o.rgb, METAL, top=False)
+def _pole(b: ShapeBuilder, o: Obj) -> None:
+    s, d, e = o.s0, 0.5 * (o.d0 + o.d1), o.extra
+    w = o.d1 - o.d0
+    b.object(s, d)
+    b.box(s - w / 2, s + w / 2, o.d0, o.d1, 0.0, o.height, o.rgb, METAL, top=False)
     arm = e.get("arm", 0.0)
     if arm:
+        b.detail(s, -NEVER, 70.0)
         a0, a1 = sorted((d, d + arm))
-        b.box(key - 0.01, s - 0.05, s + 0.05, a0, a1, o.height - 0.15, o.height, o.rgb, METAL)
+        b.box(s - 0.05, s + 0.05, a0, a1, o.height - 0.15, o.height, o.rgb, METAL)
         tip = d + arm
-        b.box(key - 0.02, s - 0.25, s + 0.25, tip - 0.15, tip + 0.15, o.height - 0.3,
-              o.height - 0.1, (200, 200, 196), METAL)
+        b.box(s - 0.25, s + 0.25, tip - 0.15, tip + 0.15, o.height - 0.3, o.height - 0.1,
+              (200, 200, 196), METAL)
+        b.detail()
     plate = e.get("plate")
-    if plate is not None and s > 1.0:
+    if plate is not None:
         pw, ph, rgb, shape = plate
         yc = o.height - ph / 2
+        col = tuple(0.95 * c for c in rgb)
         if shape == "round":
             ang = np.linspace(0, 2 * np.pi, 14, endpoint=False)
-            verts = np.stack([np.full_like(ang, s - 0.05), d + pw / 2 * np.cos(ang),
-                              yc + ph / 2 * np.sin(ang)], axis=1)
-            b.outline(key - 0.02, verts, tuple(0.95 * c for c in rgb), SOLID)
+            b.outline(np.stack([np.full_like(ang, s - 0.05), d + pw / 2 * np.cos(ang),
+                                yc + ph / 2 * np.sin(ang)], axis=1), col, SOLID)
         elif shape == "triangle":
-            verts = np.array([(s - 0.05, d - pw / 2, yc + ph / 2),
-                              (s - 0.05, d + pw / 2, yc + ph / 2), (s - 0.05, d, yc - ph / 2)])
-            b.outline(key - 0.02, verts, tuple(0.95 * c for c in rgb), SOLID)
+            b.outline(np.array([(s - 0.05, d - pw / 2, yc + ph / 2),
+                                (s - 0.05, d + pw / 2, yc + ph / 2),
+                                (s - 0.05, d, yc - ph / 2)]), col, SOLID)
         else:
-            b.panel_s(key - 0.02, s - 0.05, d - pw / 2, d + pw / 2, yc - ph / 2, yc + ph / 2,
-                      rgb, SOLID)
+            b.panel_s(s - 0.05, d - pw / 2, d + pw / 2, yc - ph / 2, yc + ph / 2, rgb, SOLID)
     if e.get("lights"):
-        b.box(key - 0.02, s - 0.2, s + 0.05, d - 0.18, d + 0.18, o.height - 0.05,
-              o.height + 0.9, (30, 32, 34), DARK)
-        b.panel_s(key - 0.03, s - 0.21, d - 0.1, d + 0.1, o.height + 0.55, o.height + 0.75,
+        b.box(s - 0.2, s + 0.05, d - 0.18, d + 0.18, o.height - 0.05, o.height + 0.9,
+              (30, 32, 34), DARK)
+        b.panel_s(s - 0.21, d - 0.1, d + 0.1, o.height + 0.55, o.height + 0.75,
                   e["lights"], SOLID, lit=False)
 
 
-def _fence(b: Batch, o: Obj, off: float) -> None:
-    s0, s1 = o.s0 + off, o.s1 + off
-    d = 0.5 * (o.d0 + o.d1)
-    e = o.extra
+def _fence(b: ShapeBuilder, o: Obj) -> None:
+    d, e = 0.5 * (o.d0 + o.d1), o.extra
     pitch, h = e["pitch"], o.height
-    for a, c in _segments(max(s0, -VIEW_BEHIND_M), s1, 12.0):
-        key = _dist(0.5 * (max(a, 0) + max(c, 0)), d)
+    b.object(0.5 * (o.s0 + o.s1), d)
+
+    def seg(a, c, first, last):
         for y in e["rails"]:
-            b.box(key, a, c, d - 0.03, d + 0.03, y - 0.04, y, o.rgb, METAL, top=False)
-        if a < 25.0:        # posts further away are a pixel or two
-            for p in np.arange(math.ceil(a / pitch) * pitch, min(c, 25.0), pitch):
-                b.box(key - 0.01, p - 0.04, p + 0.04, d - 0.04, d + 0.04, 0.0, h, o.rgb,
-                      METAL, top=False)
+            b.box(a, c, d - 0.03, d + 0.03, y - 0.04, y, o.rgb, METAL, top=False,
+                  ends=(first, last))
+    _long_boxes(b, o.s0, o.s1, 10.0, seg)
+    for p in np.arange(math.ceil(o.s0 / pitch) * pitch, o.s1, pitch):
+        b.detail(p, -NEVER, 25.0)        # posts further away are a pixel or two
+        b.box(p - 0.04, p + 0.04, d - 0.04, d + 0.04, 0.0, h, o.rgb, METAL, top=False)
+    b.detail()
 
 
-def _guardrail(b: Batch, o: Obj, off: float) -> None:
-    s0, s1 = max(o.s0 + off, -VIEW_BEHIND_M), min(o.s1 + off, VIEW_AHEAD_M)
+def _guardrail(b: ShapeBuilder, o: Obj) -> None:
     d = 0.5 * (o.d0 + o.d1)
-    edges = [s0] + [x for x in (10.0, 30.0) if s0 < x < s1] + [s1]
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        step = 3.0 if hi <= 10.0 else 6.0 if hi <= 30.0 else 15.0
-        for a, c in _segments(lo, hi, step):
-            key = _dist(0.5 * (max(a, 0) + max(c, 0)), d)
-            b.box(key, a, c, d - 0.05, d + 0.05, 0.45, 0.75, o.rgb, METAL, top=False)
-            if a < 20.0:
-                b.box(key - 0.01, a - 0.06, a + 0.06, d - 0.06, d + 0.06, 0.0, 0.5,
-                      (90, 90, 90), METAL, top=False)
+    b.object(0.5 * (o.s0 + o.s1), d)
+
+    def seg(a, c, first, last):
+        b.box(a, c, d - 0.05, d + 0.05, 0.45, 0.75, o.rgb, METAL, top=False,
+              ends=(first, last))
+    _long_boxes(b, o.s0, o.s1, 4.0, seg)
+    for p in np.arange(o.s0, o.s1, 4.0):
+        b.detail(p, -NEVER, 20.0)
+        b.box(p - 0.06, p + 0.06, d - 0.06, d + 0.06, 0.0, 0.5, (90, 90, 90), METAL, top=False)
+    b.detail()
 
 
-def _parked(b: Batch, o: Obj, off: float) -> None:
-    from synthetic_data.traffic import emit_car
-    emit_car(b, o.s0 + off, 0.5 * (o.d0 + o.d1), o.extra["car"])
+def _parked(b: ShapeBuilder, o: Obj) -> None:
+    from synthetic_data.traffic import build_car
+    build_car(b, o.s0, 0.5 * (o.d0 + o.d1), o.extra["car"])
 
 
-EMIT = {"building": _building, "hedge": _hedge, "wall": _hedge, "tree": _tree,
-        "pole": _pole, "fence": _fence, "guardrail": _guardrail, "parked": _parked}
+BUILD = {"building": _building, "hedge": _hedge, "wall": _hedge, "tree": _tree,
+         "pole": _pole, "fence": _fence, "guardrail": _guardrail, "parked": _parked}
 
 
 # ---------------------------------------------------------------- shadows (per sequence)
@@ -364,9 +386,9 @@ def make_scenery(layout: RoadLayout, rng: np.random.Generator, period_m: float,
     outer = layout.outer_m
     for sgn, edge, out_d in ((-1, edge_l, outer[0]), (1, edge_r, outer[1])):
         # buildings (urban), set back beyond the sidewalk or verge
-        if urban and rng.random() < 0.7 or (not urban and rng.random() < 0.15):
+        if urban and rng.random() < 0.5 or (not urban and rng.random() < 0.15):
             s = float(rng.uniform(0, 30))
-            setback = float(rng.uniform(0.0, 6.0 if urban else 25.0))
+            setback = float(rng.uniform(0.0, 12.0 if urban else 25.0))
             while s < P - 10:
                 length = float(rng.uniform(12, 45))
                 height = float(rng.uniform(6, 22))
@@ -403,12 +425,16 @@ def make_scenery(layout: RoadLayout, rng: np.random.Generator, period_m: float,
             while s < P:
                 d = (edge + sgn * rng.uniform(0.8, 2.5)) if avenue else \
                     (out_d + sgn * rng.uniform(-1.0, 8.0))
-                r = float(rng.uniform(2.0, 5.0))
+                r = float(rng.uniform(2.5, 6.0))
+                # an irregular but smooth crown outline (low-frequency wobble)
+                ang = np.linspace(0, 2 * np.pi, 18, endpoint=False)
+                radii = 1.0 + sum(float(rng.uniform(0.0, 0.12)) * np.cos(
+                    k * ang + rng.uniform(0, 2 * np.pi)) for k in (2, 3, 5))
                 objs.append(Obj("tree", s, s + 0.01, d - 0.2, d + 0.2, 0.0,
                                 tuple(rgb0 * rng.uniform(0.8, 1.2)),
-                                dict(crown_r=r, crown_y=float(rng.uniform(r + 1.5, r + 5.0)),
-                                     trunk_w=float(rng.uniform(0.25, 0.5)),
-                                     radii=tuple(rng.uniform(0.75, 1.15, 18)))))
+                                dict(crown_r=r, crown_y=float(rng.uniform(r + 1.0, r + 3.5)),
+                                     trunk_w=float(rng.uniform(0.2, 0.4)),
+                                     radii=tuple(float(v) for v in radii))))
                 s += float(rng.uniform(7, 16) if avenue else rng.uniform(5, 45))
         # lamp posts with arms over the road
         if rng.random() < (0.8 if urban else 0.3):

@@ -36,16 +36,27 @@ class Frame:
     rgb: np.ndarray        # (H, W, 3) uint8 RGB
     mask: np.ndarray       # (H, W) uint8: 0 background, k = lane id k
     label: dict            # one labels.jsonl record
-    _ego: object = field(default=None, repr=False)
+    _areas: dict | None = field(default=None, repr=False)
+
+    def _area(self, name: str) -> np.ndarray | None:
+        if not self._areas or name not in self._areas:
+            return None
+        if not isinstance(self._areas[name], np.ndarray):
+            self._areas[name] = np.asarray(self._areas[name])
+        return self._areas[name]
 
     @property
     def ego_area(self) -> np.ndarray | None:
         """(H, W) bool, varied world: the ego lane's road surface in view, between its
-        left and right borders, not occluded (built on first use; ``None`` in the plain
-        world)."""
-        if self._ego is not None and not isinstance(self._ego, np.ndarray):
-            self._ego = np.asarray(self._ego)
-        return self._ego
+        left and right borders (a kerb's base line), not occluded (built on first use;
+        ``None`` in the plain world)."""
+        return self._area("ego")
+
+    @property
+    def road_area(self) -> np.ndarray | None:
+        """(H, W) bool, varied world: the road surface in view between the asphalt's
+        edges (kerb bases or the shoulders' edges), not occluded."""
+        return self._area("road")
 
 
 @dataclass
@@ -198,7 +209,7 @@ class Scene:
         r = self.renderer.render(spec)
         label = build_label(self.scn, spec, r, i, self.seed, self.effects,
                             params if params is not None else self.sequence_params())
-        return Frame(r.rgb, r.mask, label, r.ego_area)
+        return Frame(r.rgb, r.mask, label, dict(r.areas) if r.areas else None)
 
 
 def render_sequence(scenario: str | Scenario = "highway", n_frames: int = 100, seed: int = 0,

@@ -257,11 +257,11 @@ def _release_tiles(seed: int) -> dict[str, np.ndarray]:
     d = np.arange(nd)[None, :] * t
     row = np.floor(s / 0.3).astype(np.int64)
     col = np.floor(d / 0.25 + 0.5 * (row % 2)).astype(np.int64)
-    tone = np.random.default_rng(seed + 1).normal(0.0, 9.0, (int(row.max()) + 2,
+    tone = np.random.default_rng(seed + 1).normal(0.0, 6.0, (int(row.max()) + 2,
                                                              int(col.max()) + 2))
     paving = 128.0 + tone[row, col]
     joint = ((s % 0.3) < t) | (((d / 0.25 + 0.5 * (row % 2)) % 1.0) * 0.25 < t)
-    paving = np.where(joint, 78.0, paving)
+    paving = np.where(joint, 100.0, paving)
     dapple = fractal_noise(rng, (ns // 4, nd // 4), 4 * t, (0.35, 1.2), (1.0, 0.7))
     dapple = np.kron(smoothstep(dapple, -1.0, 0.8), np.ones((4, 4)))
     tone_lf = fractal_noise(rng, (ns // 16, nd // 16), 16 * t, (3.0, 10.0), (1.0, 1.0))
@@ -342,7 +342,7 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
     widths = np.array(layout.lane_widths_m)
     edges = np.concatenate([[0.0], np.cumsum(widths)]) - (
         np.sum(widths[:layout.ego_lane]) + widths[layout.ego_lane] / 2)
-    n_patch = int(rng.integers(0, 40) * amp)
+    n_patch = int(rng.integers(0, 14) * amp)
     for _ in range(n_patch):
         s0 = float(rng.uniform(0, ns * t))
         length = float(rng.uniform(0.8, 16.0))
@@ -353,7 +353,7 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
         else:
             d0 = float(rng.uniform(road_l, road_r - 0.5))
             d1 = d0 + float(rng.uniform(0.5, 3.0))
-        v = 128.0 + float(rng.choice([-1, 1])) * float(rng.uniform(12, 45)) * amp
+        v = 128.0 + float(rng.choice([-1, 1])) * float(rng.uniform(8, 32)) * amp
         poly = np.array([(s0, d0), (s0 + length, d0), (s0 + length, d1), (s0, d1)])
         _fill_wrapped(feat, poly, v)
         if rng.random() < 0.5:

@@ -1,21 +1,29 @@
 """Traffic of the varied world: cars, vans, trucks, buses and trams.
 
 A vehicle is a few boxes in road coordinates (a dark underbody with the wheels, the body,
-a glass cabin with a roof of the body's colour, lights, a number plate) drawn through
-:class:`~synthetic_data.primitives.Batch`. Colours include white and silver, which are as
-bright as paint, and black. Moving vehicles drive in the ego direction's lanes ahead or
-come the other way in the oncoming lanes; parked ones stand in parking bands or half on
-the kerb (they are scenery, see :mod:`synthetic_data.scenery`); a tram runs on a track.
+a glass cabin with a roof of the body's colour, lights, a number plate), built once
+(:class:`~synthetic_data.primitives.ShapeBuilder`) and placed each frame. Colours include
+white and silver, which are as bright as paint, and black. Moving vehicles drive in the
+ego direction's lanes ahead or come the other way in the oncoming lanes; parked ones stand
+in parking bands or half on the kerb (they are scenery, see :mod:`synthetic_data.scenery`);
+a tram runs on a track.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from synthetic_data.primitives import DARK, GLASS, SOLID, Batch
+from synthetic_data.primitives import (
+    DARK,
+    GLASS,
+    NEVER,
+    SOLID,
+    Lighting,
+    ShapeBuilder,
+    Shapes,
+)
 from synthetic_data.road import RoadLayout
 
 # white, silver, black, greys, dark blue, red, ... (0-255, before lighting)
@@ -67,58 +75,61 @@ def random_car(rng: np.random.Generator, facing: int = 1, motorway: bool = False
                float(rng.uniform(1.4, 1.6)), rgb, facing)
 
 
-def emit_car(b: Batch, s: float, d: float, car: Car) -> None:
-    """Add a vehicle whose near end is ``s`` ahead of the camera, centred at ``d``."""
+def build_car(b: ShapeBuilder, s: float, d: float, car: Car) -> None:
+    """Add a vehicle whose near end is at ``s``, centred at ``d`` (its faces; which ones
+    show is decided per frame)."""
     L, W, H = car.length_m, car.width_m, car.height_m
-    key = math.hypot(max(s + 0.3 * L, 0.0), d - b.cam_d)
+    b.object(s + 0.3 * L, d)
     d0, d1 = d - W / 2, d + W / 2
     # contact shadow on the road, then the dark underbody with the wheels
-    b.ground_quad(key, s - 0.2, s + L + 0.2, d0 - 0.15, d1 + 0.15, (24, 24, 26), DARK)
-    rgb = np.asarray(car.rgb, dtype=np.float64)
-    glass = 0.25 * rgb + np.array([30.0, 36.0, 44.0])
+    b.ground_quad(s + 0.05, s + L - 0.05, d0 + 0.02, d1 - 0.02, (30, 30, 32), DARK)
+    rgb = tuple(float(c) for c in car.rgb)
+    glass = tuple(0.25 * c + g for c, g in zip(rgb, (30.0, 36.0, 44.0), strict=True))
     if car.kind == "tram":
-        b.box(key, s, s + L, d0 + 0.1, d1 - 0.1, 0.0, 0.45, (30, 30, 30), DARK)
-        b.box(key, s, s + L, d0, d1, 0.45, H, rgb, SOLID, top_rgb=0.7 * rgb)
-        side = d0 if b.cam_d < d0 else d1 if b.cam_d > d1 else None
-        if side is not None:
+        b.box(s, s + L, d0 + 0.1, d1 - 0.1, 0.0, 0.45, (30, 30, 30), DARK, top=False)
+        b.box(s, s + L, d0, d1, 0.45, H, rgb, SOLID, top_rgb=tuple(0.7 * c for c in rgb))
+        for side, facing in ((d0, -1), (d1, 1)):
             for a in np.arange(s + 1.0, s + L - 1.0, 2.2):
-                b.panel_d(key, a, a + 1.7, side, 1.15, 2.35, glass, GLASS)
-        if s > 0:
-            b.panel_s(key, s, d0 + 0.25, d1 - 0.25, 1.1, 2.5, glass, GLASS)
+                b.panel_d(a, a + 1.7, side, 1.15, 2.35, glass, GLASS, facing)
+        b.panel_s(s, d0 + 0.25, d1 - 0.25, 1.1, 2.5, glass, GLASS)
         return
     under = 0.9 if car.kind == "truck" else 0.32
-    b.box(key, s + 0.1, s + L - 0.1, d0 + 0.08, d1 - 0.08, 0.0, under, (22, 22, 24), DARK)
-    if car.kind in ("truck", "bus", "van"):
-        body_top = H
-    else:
-        body_top = under + float(0.4 * H)
-    b.box(key, s, s + L, d0, d1, under, body_top, rgb, SOLID, top_rgb=rgb)
-    near = s if car.facing > 0 else s     # the end facing the camera
+    b.box(s + 0.1, s + L - 0.1, d0 + 0.08, d1 - 0.08, 0.0, under, (22, 22, 24), DARK,
+          top=False)
+    body_top = H if car.kind in ("truck", "bus", "van") else under + 0.4 * H
+    b.box(s, s + L, d0, d1, under, body_top, rgb, SOLID)
     if car.kind == "car":
         c0, c1 = (s + 0.22 * L, s + 0.8 * L) if car.facing > 0 else (s + 0.3 * L, s + 0.85 * L)
-        b.box(key, c0, c1, d0 + 0.1, d1 - 0.1, body_top, H, glass, GLASS, top_rgb=rgb * 0.95)
-    elif car.kind == "bus" and near > 0:
-        b.panel_s(key, near, d0 + 0.15, d1 - 0.15, 1.3, 2.6, glass, GLASS)
-    elif car.kind == "van" and near > 0:
-        b.panel_s(key, near, d0 + 0.2, d1 - 0.2, H - 0.75, H - 0.2, glass, GLASS)
-    side = d0 if b.cam_d < d0 else d1 if b.cam_d > d1 else None
-    if side is not None:
-        for a in (s + 0.5, s + L - 1.3):       # wheels on the visible side
-            b.panel_d(key, a, a + 0.75, side, 0.0, 0.66, (18, 18, 20), DARK)
+        b.box(c0, c1, d0 + 0.1, d1 - 0.1, body_top, H, glass, GLASS,
+              top_rgb=tuple(0.95 * c for c in rgb))
+    elif car.kind == "bus":
+        b.panel_s(s, d0 + 0.15, d1 - 0.15, 1.3, 2.6, glass, GLASS)
+    elif car.kind == "van":
+        b.panel_s(s, d0 + 0.2, d1 - 0.2, H - 0.75, H - 0.2, glass, GLASS)
+    # near only (a pixel or two each further away): wheels, windows, lamps, the plate
+    b.detail(s, -NEVER, 40.0)
+    for side, facing in ((d0, -1), (d1, 1)):
+        for a in (s + 0.5, s + L - 1.3):
+            b.panel_d(a, a + 0.75, side, 0.0, 0.66, (18, 18, 20), DARK, facing)
         if car.kind == "bus":
-            b.panel_d(key, s + 0.5, s + L - 0.5, side, 1.3, 2.5, glass, GLASS)
-    if near <= 0:
-        return
+            b.panel_d(s + 0.5, s + L - 0.5, side, 1.3, 2.5, glass, GLASS, facing)
     if car.facing > 0:
-        lamp, y0, y1 = (170.0, 24.0, 26.0), 0.62 if car.kind == "car" else 0.9, 0.82 \
-            if car.kind == "car" else 1.15
+        lamp = (170.0, 24.0, 26.0)
+        y0, y1 = (0.62, 0.82) if car.kind == "car" else (0.55, 0.75) \
+            if car.kind == "truck" else (0.9, 1.15)
     else:
         lamp, y0, y1 = (236.0, 234.0, 222.0), 0.55, 0.7
-    if car.kind == "truck" and car.facing > 0:
-        y0, y1 = 0.55, 0.75
-    b.panel_s(key, near, d0 + 0.05, d0 + 0.3, y0, y1, lamp, SOLID)
-    b.panel_s(key, near, d1 - 0.3, d1 - 0.05, y0, y1, lamp, SOLID)
-    b.panel_s(key, near, d - 0.26, d + 0.26, 0.4, 0.52, (232, 232, 228), SOLID)
+    b.panel_s(s, d0 + 0.05, d0 + 0.3, y0, y1, lamp, SOLID)
+    b.panel_s(s, d1 - 0.3, d1 - 0.05, y0, y1, lamp, SOLID)
+    b.panel_s(s, d - 0.26, d + 0.26, 0.4, 0.52, (232, 232, 228), SOLID)
+    b.detail()
+
+
+def car_shapes(car: Car, lighting: Lighting) -> Shapes:
+    """A vehicle's faces at ``s = 0``, ``d = 0`` (placed per frame)."""
+    b = ShapeBuilder(lighting)
+    build_car(b, 0.0, 0.0, car)
+    return b.freeze()
 
 
 def _lane_centres(layout: RoadLayout) -> tuple[np.ndarray, np.ndarray]:

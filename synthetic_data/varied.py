@@ -29,7 +29,7 @@ import torch
 from synthetic_data.conditions import DEFAULT_EFFECTS, Effects
 from synthetic_data.cross_section import CrossSection
 from synthetic_data.photometric import CameraResponse
-from synthetic_data.primitives import MATERIAL_TEXTURE, Batch
+from synthetic_data.primitives import MATERIAL_TEXTURE, Placed, draw
 from synthetic_data.renderer import (
     W_MIN,
     FrameSpec,
@@ -39,7 +39,7 @@ from synthetic_data.renderer import (
     ground_to_image,
     rotation,
 )
-from synthetic_data.road import local_to_road, road_affine, road_to_ground
+from synthetic_data.road import road_affine, road_to_ground
 from synthetic_data.scenarios import Scenario
 from synthetic_data.textures import (
     GRAIN_STD,
@@ -47,17 +47,24 @@ from synthetic_data.textures import (
     fractal_noise,
     make_world_texture,
 )
-from synthetic_data.traffic import Car, emit_car, movers_at
+from synthetic_data.traffic import Car, car_shapes, movers_at
 from synthetic_data.world import World
 
 
 def lateral_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
-    """``d`` of :func:`~synthetic_data.road.local_to_road` without ``s`` (consumes qn)."""
+    """``d`` of :func:`~synthetic_data.road.local_to_road` without ``s`` (may return qn)."""
     if k == 0.0:
         return qn
     r2 = torch.mul(qn, qn).addcmul_(qt, qt)
     den = torch.mul(r2, k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
     return r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
+
+
+def arc_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
+    """``s`` of :func:`~synthetic_data.road.local_to_road` without ``d`` (consumes both)."""
+    if k == 0.0:
+        return qt
+    return torch.atan2(qt.mul_(k), qn.mul_(-k).add_(1.0)).mul_(1.0 / k)
 
 
 def sequence_scenario(scn: Scenario, world: World) -> Scenario:
@@ -85,6 +92,13 @@ class VariedRenderer(Renderer):
         self.c_yellow = torch.tensor(look.yellow)
         self.K = camera_matrix(self.scn)
         self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
+        self.fine_noise = _fine_noise(self.H + self.pad, self.W + self.pad)
+        light = world.sun.lighting
+        world.scenery.shapes(light)
+        self._mover_shapes = [car_shapes(m.car, light) for m in world.movers]
+        self._condition_cars: dict = {}
+        self._out = torch.empty((self.H, self.W, 3), dtype=torch.float32)
+        self._obj = np.zeros((self.H, self.W), dtype=np.uint8)
 
     # ------------------------------------------------------------------ overrides
     def _sky_rows(self, horizon_row: float, spec: FrameSpec) -> torch.Tensor:
@@ -127,14 +141,15 @@ class VariedRenderer(Renderer):
         r0, r1 = self._rows_geometry(Hig)
         horizon_row = c.cy - c.fy * math.tan(spec.pitch)
         sky_rows = self._sky_rows(horizon_row, spec)
-        out = torch.empty((H, W, 3), dtype=torch.float32)
+        out = self._out          # the float image is kept between frames (no page faults)
         out[:r0] = sky_rows[:r0, None, :]
         mask = torch.zeros((H, W), dtype=torch.uint8)
         alpha_full = ego = None
         if r0 < H:
             alpha_full, ego = self._ground(spec, Hgi, Hig, r0, r1, sky_rows, out, mask)
         self._backdrop(spec, Hig, out)
-        obj = np.zeros((H, W), dtype=np.uint8)
+        obj = self._obj
+        obj.fill(0)
         self._objects(spec, R, out, obj)
         occluded = torch.from_numpy(obj > 0)
         if c.hood_rows_px:
@@ -161,7 +176,8 @@ class VariedRenderer(Renderer):
             img.reshape(-1, 3)[idx] = ((rng.random(n) < 0.5) * 255).astype(np.uint8)[:, None]
         occ = occluded.numpy()
         if ego is not None:
-            ego.occluded = occ
+            for area in ego.values():
+                area.occluded = occ
         return Rendered(img, mask.numpy(), occ, None if alpha_full is None else
                         alpha_full.numpy(), Hgi, ego)
 
@@ -189,25 +205,30 @@ class VariedRenderer(Renderer):
             e = layout.kerbs[0].height_m / c.height_m
             d1 = lateral_only(torch.mul(qt, 1.0 - e),
                               torch.mul(qn, 1.0 - e).add_(e * pose.offset_m), k)
-        s, d = local_to_road(qt, qn, k)
+        # along the road (dashes, textures, shading) every other column is enough
+        s_half = arc_only(qt[:, ::2].contiguous(), qn[:, ::2].contiguous(), k)
+        d = lateral_only(qt, qn, k)
+        del qt, qn
         rows = np.arange(r0, self.H, dtype=np.float64)
         g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
         z_row = g[1] / np.maximum(g[2], W_MIN)
         fw_s_row = np.abs(np.gradient(z_row)) + z_row / c.fx * abs(math.sin(pose.heading_rad))
         fw_s_row = np.maximum(fw_s_row, 1e-3)
-        fw = torch.empty_like(d)
-        torch.sub(d[:, 1:], d[:, :-1], out=fw[:, :-1])
+        # lateral footprint |grad d|_1 of a pixel (finite differences, every other column)
+        half_d = d[:, ::2]
+        fw = torch.empty_like(s_half)
+        torch.sub(half_d[:, 1:], half_d[:, :-1], out=fw[:, :-1])
         fw[:, -1] = fw[:, -2]
-        fw.abs_()
-        dv = torch.empty_like(d)
-        torch.sub(d[1:], d[:-1], out=dv[:-1])
+        fw.abs_().mul_(0.5)
+        dv = torch.empty_like(s_half)
+        torch.sub(half_d[1:], half_d[:-1], out=dv[:-1])
         dv[-1] = dv[-2]
         fw.add_(dv.abs_()).clamp_(min=1e-4)
         del dv
         cs = self.cs
         # -- the cross-section: colour, paint and mask values by d (and by d on the raised
         #    plane where the ray meets it beyond a kerb)
-        lv = cs.level(fw)
+        lv = _double_columns(cs.level(fw), self.W)
         base = cs.base_index(d)
         ids = cs.lookup_ids(base)
         idx = base.add_(lv)
@@ -222,12 +243,13 @@ class VariedRenderer(Renderer):
             del ridx
         del lv
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
-        s_world = s.add_(pose.s_m)
+        s_world = s_half.add_(pose.s_m)
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
         white = cs.lookup(idx, "solid")
         dash = None
         if cs.dash_pattern is not None:
-            dash = self._dash_coverage(s_world, cs.dash_pattern, ifw_s, fw_s_row)
+            dash = _double_columns(self._dash_coverage(s_world, cs.dash_pattern, ifw_s,
+                                                       fw_s_row), self.W)
             white.addcmul_(cs.lookup(idx, "dash"), dash)
         paint = {"white": white}
         if cs.has_yellow:
@@ -236,7 +258,7 @@ class VariedRenderer(Renderer):
         #    and far away the mip level is one up): grain, wear, surface, shadow
         fp = self._footprint_rows(z_row, fw_s_row)
         wlev = torch.from_numpy(self.wtex.level_for_footprint(2.0 * fp))[:, None]
-        half_s, half_d = s_world[:, ::2], d[:, ::2]
+        half_s = s_world
         wp = self.wtex.sample(half_s, half_d, wlev)
         half_idx = idx[:, ::2].contiguous()
         fade = self._grain_fade(z_row, fw_s_row)[:, None] / (GRAIN_STD / 255.0)
@@ -274,7 +296,19 @@ class VariedRenderer(Renderer):
             soft = self.tex.sample(s_tex, half_d, (level_rows + 2).clamp_(
                 max=self.tex.n_levels - 1))
         del wp
+        road = None
+        if cond.get("shadow") or cond.get("rain"):
+            road = self._road_cover(layout, half_d, fw, raised_any, step=2)
+            if cond.get("shadow"):
+                self._shadows(spec, s_world, half_d, ifw_s, shade, layout)
+            if cond.get("rain"):
+                shade.sub_(road * (fxs.rain_wet_darkening * min(cond["rain"], 1.0)))
         shade = _double_columns(shade, self.W)
+        # the ground's speckle finer than its texels (asphalt aggregate, grass blades):
+        # image-space noise, fixed per release, at a random offset per frame
+        oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
+        shade.addcmul_(shade, self.fine_noise[oy + r0:oy + self.H, ox:ox + self.W],
+                       value=world.photometric.fine_texture)
         # -- the mask: ids from the table; dashed paint only on the dashes, worn or snowed
         #    paint not at all; kerbs (and everything else) unaffected
         kind = torch.from_numpy(cv2.LUT(ids.numpy(), cs.paint_lut))
@@ -286,18 +320,8 @@ class VariedRenderer(Renderer):
                 cv.mul_(alpha)
             ids.masked_fill_((kind > 0) & (alpha < fxs.paint_visible_alpha), 0)
         mask[r0:] = ids
-        road = None
-        if cond.get("shadow") or cond.get("rain") or snow:
-            mid = 0.5 * (layout.asphalt_left_m + layout.asphalt_right_m)
-            half = 0.5 * (layout.asphalt_right_m - layout.asphalt_left_m)
-            road = torch.sub(d, mid).abs_().mul_(-1.0).add_(half).div_(fw).add_(0.5)
-            road.clamp_(0.0, 1.0)
-            if raised_any is not None:
-                road.masked_fill_(raised_any, 0.0)
-        if cond.get("shadow"):
-            self._shadows(spec, s_world, d, ifw_s, shade, layout)
-        if cond.get("rain"):
-            shade.sub_(road * (fxs.rain_wet_darkening * min(cond["rain"], 1.0)))
+        if snow:
+            road = self._road_cover(layout, d, _double_columns(fw, self.W), raised_any)
         hz = self._haze_rows(spec, z_row)
         # -- colour, planar: (albedo + paint) * shade (* (1 - haze) + haze colour)
         colours = {"white": self.c_white, "yellow": self.c_yellow}
@@ -333,13 +357,15 @@ class VariedRenderer(Renderer):
             sky_b = sky_rows[r0:r0 + gcov.shape[0]][:, None, :]
             band.sub_(sky_b).mul_(gcov[..., None]).add_(sky_b)
             mask[r0:r0 + gcov.shape[0]].masked_fill_(gcov < 0.5, 0)
-        # -- the ego lane's area (between its borders, on the road plane), made on demand
-        ego = None
+        # -- the ego lane's and the road's areas (on the road plane), made on demand
         left = [b for b in layout.boundaries if b.role == "ego_left"]
         right = [b for b in layout.boundaries if b.role == "ego_right"]
+        areas = {"road": _LateralArea(d, raised_any, gcov, r0, (self.H, self.W),
+                                      layout.asphalt_left_m, layout.asphalt_right_m)}
         if left and right:
-            ego = _EgoArea(d, raised_any, gcov, r0, (self.H, self.W), left[0].offset_m,
-                           right[0].offset_m)
+            areas["ego"] = _LateralArea(d, raised_any, gcov, r0, (self.H, self.W),
+                                        left[0].offset_m, right[0].offset_m)
+        ego = areas
         alpha_full = None
         if alpha is not None:
             alpha_full = torch.ones((self.H, self.W), dtype=torch.float32)
@@ -378,21 +404,28 @@ class VariedRenderer(Renderer):
                  obj: np.ndarray) -> None:
         """Scenery, traffic and the ``vehicles`` condition's cars; wires; object texture."""
         world, pose = self.world, spec.pose
-        batch = Batch(pose.offset_m, self.scn.camera.height_m, world.sun.lighting)
-        world.scenery.emit(batch, pose.s_m)
-        for rel, d, car in movers_at(list(world.movers), spec.time_s, self.ego_speed_mps):
+        light = world.sun.lighting
+        placed = world.scenery.placed(pose.s_m, light)
+        for k, (rel, d, car) in enumerate(movers_at(list(world.movers), spec.time_s,
+                                                    self.ego_speed_mps)):
             if abs(d - pose.offset_m) < 1.6 and -car.length_m - 3.0 < rel < 4.0:
                 continue           # never inside the ego vehicle
             if -car.length_m - 10.0 < rel < 160.0:
-                emit_car(batch, rel, d, car)
+                placed.append(Placed(self._mover_shapes[k], rel, d))
         for veh in spec.vehicles:        # the vehicles condition
             rel = veh.s_m - pose.s_m
             if 3.0 < rel < 120.0:
                 kind = "truck" if veh.height_m > 3.0 else "car"
-                emit_car(batch, rel, veh.d_m, Car(kind, 12.0 if kind == "truck" else 4.5,
-                                                  veh.width_m, veh.height_m, veh.colour))
+                car = Car(kind, 12.0 if kind == "truck" else 4.5, veh.width_m, veh.height_m,
+                          veh.colour)
+                shapes = self._condition_cars.get(car)
+                if shapes is None:
+                    shapes = self._condition_cars[car] = car_shapes(car, light)
+                placed.append(Placed(shapes, rel, veh.d_m))
         img = out.numpy()
-        a, b = batch.draw(img, obj, pose, self.K, R, haze=self._haze_fn(spec))
+        horizon = self.scn.camera.cy - self.scn.camera.fy * math.tan(spec.pitch)
+        a, b, c0, c1 = draw(placed, img, obj, pose, self.scn.camera.height_m, self.K, R,
+                            haze=self._haze_fn(spec), horizon_row=horizon - 40.0)
         for line in world.scenery.wire_lines(pose.s_m):
             x, z = road_to_ground(line[:, 0], line[:, 1], pose)
             P = np.stack([x, self.scn.camera.height_m - line[:, 2], z], axis=1) @ R.T
@@ -401,12 +434,25 @@ class VariedRenderer(Renderer):
             q = P @ self.K.T
             uv = np.rint(q[:, :2] / q[:, 2:3] * 16).astype(np.int32)
             cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
-        if b > a:
-            # texture by material (foliage, facades, ...): out *= 1 + amp * noise
-            amp = torch.from_numpy(cv2.LUT(obj[a:b], _MATERIAL_LUT)).to(torch.float32)
+        if b > a and c1 > c0:
+            # foliage texture: out *= 1 + amp * noise over the box the foliage covers
+            amp = torch.from_numpy(cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT)).to(torch.float32)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-            amp.mul_(self.object_noise[oy + a:oy + b, ox:ox + self.W]).add_(1.0)
-            out[a:b].mul_(amp[..., None])
+            amp.mul_(self.object_noise[oy + a:oy + b, ox + c0:ox + c1]).add_(1.0)
+            out[a:b, c0:c1].mul_(amp[..., None])
+
+    @staticmethod
+    def _road_cover(layout, d: torch.Tensor, fw: torch.Tensor, raised, step: int = 1):
+        """Coverage (h, w) of the road surface between the asphalt's edges (for the
+        conditions that wet or cover it); ``step`` 2: ``d`` and ``fw`` are every other
+        column."""
+        mid = 0.5 * (layout.asphalt_left_m + layout.asphalt_right_m)
+        half = 0.5 * (layout.asphalt_right_m - layout.asphalt_left_m)
+        road = torch.sub(d, mid).abs_().mul_(-1.0).add_(half).div_(fw).add_(0.5)
+        road.clamp_(0.0, 1.0)
+        if raised is not None:
+            road.masked_fill_(raised[:, ::step], 0.0)
+        return road
 
     def _haze_fn(self, spec: FrameSpec):
         k, dist = self._haze_params(spec)
@@ -420,10 +466,11 @@ _MATERIAL_LUT = np.zeros(256, dtype=np.uint8)
 _MATERIAL_LUT[:len(MATERIAL_TEXTURE)] = np.rint(np.asarray(MATERIAL_TEXTURE) * 510.0)
 
 
-class _EgoArea:
-    """The ego lane's area, computed from the frame's lateral coordinates when asked for
-    (``np.asarray(area)``): (H, W) bool, the road plane between the ego lane's borders,
-    below the horizon, not occluded."""
+class _LateralArea:
+    """A band of the road plane (``left_m < d < right_m``: the ego lane between its
+    borders, the road between the asphalt's edges), computed from the frame's lateral
+    coordinates when asked for (``np.asarray(area)``): (H, W) bool, below the horizon,
+    not raised, not occluded."""
 
     def __init__(self, d, raised, gcov, r0, shape, left_m, right_m):
         self.d, self.raised, self.gcov, self.r0, self.shape = d, raised, gcov, r0, shape
@@ -451,6 +498,13 @@ def _double_columns(x: torch.Tensor, width: int) -> torch.Tensor:
 
 def _double_columns_int(x: torch.Tensor, width: int) -> torch.Tensor:
     return _double_columns(x, width).contiguous()
+
+
+def _fine_noise(h: int, w: int) -> torch.Tensor:
+    """Pixel-scale speckle (unit std, slightly smoothed), fixed per release."""
+    rng = np.random.default_rng(Renderer.TEXTURE_SEED + 7)
+    n = cv2.GaussianBlur(rng.standard_normal((h, w)).astype(np.float32), (0, 0), 0.6)
+    return torch.from_numpy(np.clip(n / (n.std() + 1e-6), -3.0, 3.0))
 
 
 def _object_noise(h: int, w: int) -> torch.Tensor:

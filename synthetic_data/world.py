@@ -86,6 +86,7 @@ class Photometric:
     glare: tuple[float, float, float] | None   # (x, y) of the glare source in px, strength
     blur_sigma_px: float
     noise_sigma: float
+    fine_texture: float          # per-pixel speckle of the ground (relative)
     codec: str                   # "none" | "jpeg" | "video"
     quality: int
     video_scale: float
@@ -142,19 +143,20 @@ def _mul(rgb, k: float) -> RGB:
 
 def _look(scn: Scenario, layout: RoadLayout, rng: np.random.Generator, sun: Sun) -> Look:
     wc = scn.varied
-    g = float(rng.uniform(*wc.asphalt_grey))
+    lo, hi = wc.asphalt_grey
+    g = float(lo + (hi - lo) * rng.beta(2.0, 1.8))      # the whole range, mid greys most
     tint = float(rng.uniform(-wc.asphalt_tint, wc.asphalt_tint))
     asphalt = _tint((g, g, g * 1.02), tint)
-    grain = float(rng.uniform(0.03, 0.14))
+    grain = float(rng.uniform(0.04, 0.16))
     feat = float(rng.uniform(0.3, 1.0))
     stone = float(rng.uniform(130, 215))
     stone_rgb = _tint((stone, stone, stone), float(rng.uniform(-0.03, 0.05)))
     pav = float(rng.uniform(110, 195))
-    paving = _tint((pav, pav, pav), float(rng.uniform(-0.04, 0.1)))
-    grass = ((float(rng.uniform(60, 105)), float(rng.uniform(82, 125)),
-              float(rng.uniform(34, 62))) if rng.random() < 0.65 else
-             (float(rng.uniform(110, 150)), float(rng.uniform(108, 138)),
-              float(rng.uniform(66, 92))))
+    paving = _tint((pav, pav, pav), float(rng.uniform(-0.03, 0.06)))
+    # grass: olive green in sun and shade, or dry
+    gk = float(rng.uniform(0.6, 1.15))
+    grass = (_mul((78.0, 98.0, 52.0), gk) if rng.random() < 0.65 else
+             _mul((128.0, 122.0, 84.0), gk))
     gravel = _tint(_mul((120, 112, 100), float(rng.uniform(0.75, 1.25))), 0.0)
     seam_bright = rng.random() < 0.3
     surfaces = {
@@ -212,7 +214,7 @@ def _sun(rng: np.random.Generator) -> Sun:
     return Sun(azimuth_rad=float(rng.uniform(-math.pi, math.pi)),
                elevation_rad=float(np.radians(rng.uniform(18.0, 62.0))),
                strength=float(rng.uniform(0.55, 0.75) if sunny else rng.uniform(0.1, 0.3)),
-               shadow_darkness=float(rng.uniform(0.4, 0.72) if sunny else
+               shadow_darkness=float(rng.uniform(0.45, 0.8) if sunny else
                                      rng.uniform(0.05, 0.2)))
 
 
@@ -220,10 +222,14 @@ def _photometric(scn: Scenario, rng: np.random.Generator, asphalt_grey: float,
                  sun: Sun, pitch: float) -> Photometric:
     wc, c = scn.varied, scn.camera
     lo, hi = wc.exposure_gain
-    gain = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    # mostly a little over 1 (auto-exposure aims at a mid grey), the tails to the range
+    gain = float(np.exp(np.clip(rng.normal(np.log(1.1), 0.3), np.log(lo), np.log(hi))))
     # auto-exposure never lets the road itself go black or white
-    gain = float(np.clip(gain, 45.0 / asphalt_grey, 200.0 / asphalt_grey))
-    wb = tuple(float(v) for v in rng.uniform(*wc.white_balance, 3))
+    gain = float(np.clip(gain, 40.0 / asphalt_grey, 175.0 / asphalt_grey))
+    # white balance: a colour temperature (red against blue) and a little green tint
+    t = float(rng.uniform(*wc.white_balance)) - 1.0
+    tint = float(rng.uniform(-wc.white_balance_tint, wc.white_balance_tint))
+    wb = (1.0 + t, 1.0 + tint, 1.0 - t)
     glare = None
     ahead = math.cos(sun.azimuth_rad) > 0.3
     if rng.random() < wc.glare_probability * (2.0 if ahead and sun.strength > 0.4 else 0.5):
@@ -239,7 +245,8 @@ def _photometric(scn: Scenario, rng: np.random.Generator, asphalt_grey: float,
     return Photometric(gain=gain, gamma=float(rng.uniform(*wc.gamma)), white_balance=wb,
                        vignetting=float(rng.uniform(*wc.vignetting)), glare=glare,
                        blur_sigma_px=float(rng.uniform(*wc.blur_sigma_px)),
-                       noise_sigma=float(rng.uniform(*wc.noise_sigma)), codec=codec,
+                       noise_sigma=float(rng.uniform(*wc.noise_sigma)),
+                       fine_texture=float(rng.uniform(*wc.fine_texture)), codec=codec,
                        quality=quality, video_scale=float(rng.uniform(*wc.video_scale)))
 
 
