@@ -175,12 +175,15 @@ def make_traffic(layout: RoadLayout, rng: np.random.Generator, ego_speed_mps: fl
     parked: list[tuple[float, float, Car]] = []
     bands = list(layout.parking_m)
     if not motorway:
-        # cars parked half on the kerb on some kerbed sides without a parking band
+        # cars parked half on the kerb on some kerbed sides without a parking band; beside
+        # the ego lane's own kerb they stand on the sidewalk (they hide the kerb in places,
+        # not the lane's border everywhere)
         for k in layout.kerbs:
             near_band = any(min(abs(a - k.offset_m), abs(b - k.offset_m)) < 0.5
                             for a, b in bands)
             if not near_band and rng.random() < 0.25:
-                bands.append((k.offset_m - 0.9, k.offset_m + 0.9))
+                c = k.offset_m + (k.side * 1.15 if k.role != "other" else 0.0)
+                bands.append((c - 0.9, c + 0.9))
     for a, b in bands:
         d = 0.5 * (a + b)
         s = float(rng.uniform(0, 15))
