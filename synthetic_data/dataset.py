@@ -29,7 +29,7 @@ from synthetic_data.scenarios import Scenario, get_scenario
 from synthetic_data.sequence import Scene
 
 DATASET_FORMAT = "lanetorch-synthetic/1"
-GENERATOR_VERSION = 1        # bump when the same seed renders different pixels
+GENERATOR_VERSION = 2        # bump when the same seed renders different pixels (2: varied world)
 BAG_TOPIC = "camera/image_raw"
 
 
@@ -71,15 +71,17 @@ def _read_frame(out: Path, i: int) -> np.ndarray:
 def write_dataset(out_dir: str | Path, scenario: str | Scenario = "highway", n_frames: int = 100,
                   seed: int = 0, conditions: dict | str | None = None, video: bool = False,
                   bag: bool = False, progress: bool | None = True,
-                  params: dict | None = None, workers: int = 1) -> Path:
+                  params: dict | None = None, workers: int = 1,
+                  world: str | None = None) -> Path:
     """Render ``n_frames`` of one drive into ``out_dir``; returns ``out_dir``.
 
     ``progress``: ``True`` draws a bar on a terminal, ``False`` is silent. ``workers`` > 1
     renders and encodes in that many processes (the bytes do not change: every frame
-    depends only on the seed and its index).
+    depends only on the seed and its index). ``world``: ``"plain"`` or ``"varied"``
+    instead of the scenario's own.
     """
     out = Path(out_dir)
-    scn = get_scenario(scenario)
+    scn = get_scenario(scenario, world)
     conds = parse_conditions(conditions)
     if n_frames < 1:
         raise ValueError(f"n_frames must be at least 1, got {n_frames}")

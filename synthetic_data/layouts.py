@@ -28,6 +28,8 @@ from synthetic_data.road import Kerb, Marking, RoadLayout, Strip
 from synthetic_data.scenarios import RoadConfig, WorldConfig
 
 RAIL_HEAD_M = 0.07          # width of a rail's running surface
+BORDERS = ("kerb", "kerb_line", "line")
+TRAM_SIDES = ("none", "left", "right")
 BED_MARGIN_M = 1.6          # ballast beyond the outer rail of a tram bed
 
 
@@ -95,15 +97,16 @@ def _tram_bed(cx: _Cross, rng: np.random.Generator, wc: WorldConfig, start: floa
 
 
 def _roadside(cx: _Cross, rng: np.random.Generator, wc: WorldConfig, kind: str, edge: float,
-              sgn: int, tram: bool, parking: bool) -> str:
+              sgn: int, tram: bool, parking: bool, border: str | None = None) -> str:
     """Everything beyond the outer lane edge ``edge`` on side ``sgn``; returns the border
-    kind (``"kerb"``, ``"kerb_line"`` or ``"line"``)."""
-    if kind == "motorway":
-        border = "kerb_line" if rng.random() < 0.1 else "line"
-    else:
-        border = _choice(rng, wc.right_border)
-    if parking and border == "kerb":
-        border = "kerb_line"
+    kind (``"kerb"``, ``"kerb_line"`` or ``"line"``; ``border`` fixes it)."""
+    drawn = ("kerb_line" if rng.random() < 0.1 else "line") if kind == "motorway" \
+        else _choice(rng, wc.right_border)
+    if border is None:
+        border = "kerb_line" if parking and drawn == "kerb" else drawn
+    elif border not in BORDERS:
+        raise ValueError(f"unknown right_border {border!r}; choose {', '.join(BORDERS)}")
+    parking = parking and border == "kerb_line"
     x = edge
     if border in ("line", "kerb_line"):
         cx.lines.append(_Line(edge, float(rng.uniform(*wc.edge_width_m)), False))
@@ -112,7 +115,11 @@ def _roadside(cx: _Cross, rng: np.random.Generator, wc: WorldConfig, kind: str, 
         x = edge + sgn * shoulder
         cx.strip(edge, x, "shoulder")
         cx.asphalt[0 if sgn < 0 else 1] = x
-        if tram and rng.random() < 0.5:            # tracks at road level beside the road
+        if tram:          # tracks at road level beside the road, or beyond a verge
+            if rng.random() < 0.5:
+                w = float(rng.uniform(1.0, 4.0))
+                cx.strip(x, x + sgn * w, "grass")
+                x += sgn * w
             x = _tram_bed(cx, rng, wc, x, sgn, False)
         verge = _choice(rng, (("grass", 0.6), ("gravel", 0.2), ("dry_grass", 0.2)))
         far = x + sgn * float(rng.uniform(2.0, 12.0))
@@ -166,7 +173,8 @@ def _roadside(cx: _Cross, rng: np.random.Generator, wc: WorldConfig, kind: str, 
 def make_varied_layout(wc: WorldConfig, rc: RoadConfig, rng: np.random.Generator,
                        params: dict) -> RoadLayout:
     """Draw the cross-section of one varied-world sequence (``params`` may fix
-    ``road_kind``, ``lane_width_m``, ``left_lanes`` and ``right_lanes``)."""
+    ``road_kind``, ``lane_width_m``, ``left_lanes``, ``right_lanes``, ``right_border``
+    (``kerb``, ``kerb_line``, ``line``) and ``tram`` (``none``, ``left``, ``right``))."""
     kind = params.get("road_kind") or _choice(rng, wc.road_kinds)
     if kind not in ("motorway", "urban", "arterial"):
         raise ValueError(f"unknown road_kind {kind!r}; choose motorway, urban or arterial")
@@ -198,6 +206,11 @@ def make_varied_layout(wc: WorldConfig, rc: RoadConfig, rng: np.random.Generator
     tram_side = 0
     if kind != "motorway" and rng.random() < wc.tram_probability:
         tram_side = -1 if rng.random() < 0.65 else 1
+    if params.get("tram") is not None:
+        if params["tram"] not in TRAM_SIDES:
+            raise ValueError(f"unknown tram {params['tram']!r}; choose {', '.join(TRAM_SIDES)}")
+        tram_side = TRAM_SIDES.index(params["tram"])
+        tram_side = -1 if tram_side == 1 else 1 if tram_side == 2 else 0
     parking_side = 0
     if kind != "motorway" and rng.random() < wc.parking_probability:
         parking_side = 1 if rng.random() < 0.7 else -1
@@ -225,7 +238,8 @@ def make_varied_layout(wc: WorldConfig, rc: RoadConfig, rng: np.random.Generator
         if rng.random() < 0.3:
             seams.append(edges[i] + rng.uniform(-0.45, 0.45))
     _roadside(cx, rng, wc, kind, 0.0, -1, tram_side < 0, parking_side < 0)
-    _roadside(cx, rng, wc, kind, edges[-1], 1, tram_side > 0, parking_side > 0)
+    _roadside(cx, rng, wc, kind, edges[-1], 1, tram_side > 0, parking_side > 0,
+              params.get("right_border"))
     for x in seams:
         if edges[0] - 0.3 < x < edges[-1] + 0.3:
             w = float(rng.uniform(0.03, 0.08))

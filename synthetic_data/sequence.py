@@ -27,7 +27,8 @@ from synthetic_data.world import draw_layout, draw_world
 VEHICLE_COLOURS = ((200.0, 200.0, 205.0), (30.0, 32.0, 36.0), (150.0, 20.0, 24.0),
                    (40.0, 70.0, 140.0), (235.0, 235.0, 232.0), (90.0, 95.0, 100.0))
 PARAM_KEYS = ("lane_width_m", "left_lanes", "right_lanes", "radius_m", "speed_mps",
-              "offset_m", "heading_rad", "weave_m", "road_kind")
+              "offset_m", "heading_rad", "weave_m", "road_kind", "right_border", "tram")
+VARIED_ONLY = ("road_kind", "right_border", "tram")
 URBAN_SPEED_MPS = (8.0, 16.0)       # the varied world's urban roads (motorways: the scenario's)
 
 
@@ -96,8 +97,8 @@ class Scene:
         if unknown:
             raise ValueError(f"unknown scene params {sorted(unknown)}; known: "
                              f"{', '.join(PARAM_KEYS)}")
-        if "road_kind" in self.params and self.scn.world != "varied":
-            raise ValueError("scene param road_kind needs the varied world")
+        if set(VARIED_ONLY) & set(self.params) and self.scn.world != "varied":
+            raise ValueError(f"scene params {', '.join(VARIED_ONLY)} need the varied world")
         self.effects = effects
         self._sequence_params: dict | None = None
         rng = np.random.default_rng([self.seed, 7])
@@ -221,7 +222,9 @@ def render_sequence(scenario: str | Scenario = "highway", n_frames: int = 100, s
     ``params`` fixes scene parameters instead of drawing them: ``lane_width_m``,
     ``left_lanes``, ``right_lanes``, ``radius_m`` (signed, + bends right, 0 straight),
     ``speed_mps``, ``offset_m``, ``heading_rad``, ``weave_m``, and in the varied world
-    ``road_kind`` (``motorway``, ``urban``, ``arterial``).
+    ``road_kind`` (``motorway``, ``urban``, ``arterial``), ``right_border`` (``kerb``,
+    ``kerb_line``, ``line``: the ego direction's outer border) and ``tram`` (``none``,
+    ``left``, ``right``).
     ``world``: ``"plain"`` or ``"varied"`` instead of the scenario's own (``highway``:
     varied, ``gem``: plain).
     """

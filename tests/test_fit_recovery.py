@@ -9,7 +9,18 @@ import math
 
 import pytest
 
+from synthetic_data import SCENARIOS
 from training.recovery import run_case
+
+
+@pytest.fixture(autouse=True)
+def plain_highway(monkeypatch):
+    """Recovery compares the fit with one true camera pose per scenario
+    (``training.recovery.steady_scenario`` only removes the per-frame jitter). The highway
+    scenario's default varied world mounts the camera differently in every sequence
+    (pitch +-1 degree, roll +-0.5, height +-8 cm, recorded in each label), so there the
+    scenario's pose is not the truth of the frames: these cases run on the plain world."""
+    monkeypatch.setitem(SCENARIOS, "highway", SCENARIOS["highway"].replace(world="plain"))
 
 PITCH = math.radians(3.0)
 TRUTH = {"highway": {"gradient": (30.0, 110.0), "white_l": (170.0, 230.0)},

@@ -11,10 +11,18 @@ from lanetorch.conditioning.snow_study import render, score_sequences, snow_chec
 from lanetorch.pipeline import LaneDetector
 
 
+def _plain_highway():
+    """The snow checkpoints were derived and fitted on synthetic snow of the plain highway
+    world (before the varied world was the default); what these tests claim about them
+    holds for that world. On the varied world they are to be refitted."""
+    from synthetic_data import SCENARIOS
+    return SCENARIOS["highway"].replace(world="plain")
+
+
 @pytest.fixture(scope="module")
 def snowy_drive():
     pytest.importorskip("synthetic_data")
-    return [render(seed=5, n_frames=12, snow=1.0)]
+    return [render(seed=5, n_frames=12, snow=1.0, scenario=_plain_highway())]
 
 
 def test_shipped_snow_checkpoint_is_the_derived_one():
@@ -62,7 +70,7 @@ def test_snow_fitted_beats_hand_set_snow_on_held_out_synthetic_snow():
     from training.evaluate import score_detection, synthetic_frames
 
     scores = {name: score_detection(load_preset(name),
-                                    synthetic_frames("highway", 12, 99, "snow:1.0"),
+                                    synthetic_frames(_plain_highway(), 12, 99, "snow:1.0"),
                                     sequence=True).point_accuracy
               for name in ("snow", "snow-fitted")}
     assert scores["snow-fitted"] > scores["snow"] + 0.2, scores
