@@ -1,12 +1,16 @@
 """Synthetic scene generator speed at 1242x375 (the highway scenario): frames/s.
 
-    .venv/bin/python benchmarks/bench_synth.py [--frames 60] [--workers 2]
+    .venv/bin/python benchmarks/bench_synth.py [--frames 60] [--workers 2] [--rounds 1]
 
 Prints frames/s for rendering alone, rendering plus labels, a few conditions, and the
 throughput of ``--workers`` processes rendering in parallel (one sequence each, one torch
-thread each: on a shared machine that beats intra-op threads). The target is 50 frames/s on
-2 cores. The load average is printed because other jobs on the machine slow every wall-clock
-figure; frames per CPU-second (one thread) is what one idle core gives.
+thread each: on a shared machine that beats intra-op threads). The highway rows render the
+scenario's default varied world over six sequences (six worlds: urban roads with kerbs and
+scenery, motorways, ...; their cost differs), ``--frames`` frames in all; the plain world's
+row renders the one sequence the benchmark always used, side by side. The target is
+50 frames/s with labels on one core. The load average is printed because other jobs on the
+machine slow every wall-clock figure; frames per CPU-second (one thread) is what one idle
+core gives. ``--rounds`` repeats every row and prints each round and the median.
 """
 
 from __future__ import annotations
@@ -14,26 +18,34 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
+import statistics
 import time
 
 TARGET_FPS = 50.0
+SEEDS = (1, 2, 3, 4, 5, 6)
 
 
 def _time_render(scenario: str, frames: int, conditions, labels: bool,
-                 seed: int = 1) -> tuple[float, float]:
-    """(wall frames/s, frames per CPU-second of this process)."""
+                 seeds=SEEDS, world: str | None = None) -> tuple[float, float]:
+    """(wall frames/s, frames per CPU-second of this process) over ``seeds`` sequences."""
     from synthetic_data.sequence import Scene
-    scene = Scene(scenario, seed, conditions)
-    scene.frame(0)                                   # warm-up: textures, caches
-    specs = [scene.spec(i) for i in range(1, frames + 1)]
+    scenes = [Scene(scenario, seed, conditions, world=world) for seed in seeds]
+    per = max(1, frames // len(scenes))
+    jobs = []
+    for scene in scenes:
+        scene.frame(0)                               # warm-up: textures, caches
+        scene.sequence_params()
+        jobs += [(scene, i) for i in range(1, per + 1)]
+    specs = [(scene, scene.spec(i)) for scene, i in jobs]
     t, c = time.perf_counter(), time.process_time()
     if labels:
-        for i in range(1, frames + 1):
+        for scene, i in jobs:
             scene.frame(i)
     else:
-        for spec in specs:
+        for scene, spec in specs:
             scene.renderer.render(spec)
-    return frames / (time.perf_counter() - t), frames / (time.process_time() - c)
+    n = len(jobs)
+    return n / (time.perf_counter() - t), n / (time.process_time() - c)
 
 
 def _worker(args) -> tuple[int, float]:
@@ -51,21 +63,32 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=1)
     a = p.parse_args(argv)
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     rows = [
-        ("highway render only", "highway", None, False),
-        ("highway render + labels", "highway", None, True),
-        ("highway shadow,vehicles + labels", "highway", {"shadow": 1.0, "vehicles": 1.0}, True),
-        ("highway snow + labels", "highway", {"snow": 1.0}, True),
-        ("gem 640x480 render + labels", "gem", None, True),
+        ("highway render only", "highway", None, False, SEEDS, None),
+        ("highway render + labels", "highway", None, True, SEEDS, None),
+        ("highway plain world render + labels", "highway", None, True, (1,), "plain"),
+        ("highway shadow,vehicles + labels", "highway", {"shadow": 1.0, "vehicles": 1.0}, True,
+         SEEDS, None),
+        ("highway snow + labels", "highway", {"snow": 1.0}, True, SEEDS, None),
+        ("gem 640x480 render + labels", "gem", None, True, (1,), None),
     ]
-    results = {}
-    for name, scenario, cond, labels in rows:
-        fps, cpu_fps = _time_render(scenario, a.frames, cond, labels)
-        results[name] = fps
-        print(f"{name:36s} {fps:7.1f} frames/s wall ({fps / TARGET_FPS:.2f}x the 50 fps "
-              f"target), {cpu_fps:7.1f} per CPU-second on one core")
+    results: dict[str, list[tuple[float, float]]] = {r[0]: [] for r in rows}
+    for k in range(a.rounds):
+        for name, scenario, cond, labels, seeds, world in rows:
+            fps, cpu_fps = _time_render(scenario, a.frames, cond, labels, seeds, world)
+            results[name].append((fps, cpu_fps))
+            tag = f"[{k + 1}/{a.rounds}] " if a.rounds > 1 else ""
+            print(f"{tag}{name:38s} {fps:7.1f} frames/s wall ({fps / TARGET_FPS:.2f}x the 50 "
+                  f"fps target), {cpu_fps:7.1f} per CPU-second on one core")
+    if a.rounds > 1:
+        print("median over rounds:")
+        for name, vals in results.items():
+            fps = statistics.median(v[0] for v in vals)
+            cpu = statistics.median(v[1] for v in vals)
+            print(f"  {name:38s} {fps:7.1f} frames/s wall, {cpu:7.1f} per CPU-second")
     if a.workers > 1:
         ctx = mp.get_context("spawn")
         t = time.perf_counter()
@@ -74,7 +97,7 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - t
         per = [n / dt for n, dt in done]
         total = sum(per)
-        print(f"{a.workers} processes, render + labels      {total:7.1f} frames/s in all "
+        print(f"{a.workers} processes, render + labels          {total:7.1f} frames/s in all "
               f"({total / TARGET_FPS:.2f}x target; {wall:.1f} s wall incl. start-up)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0

@@ -131,6 +131,33 @@ class CrossSection:
         return torch.index_select(self.ids, 0, base.reshape(-1)).view(base.shape)
 
 
+def texture_weights(layout: RoadLayout, surfaces: dict, d: np.ndarray) -> tuple[np.ndarray,
+                                                                                   np.ndarray]:
+    """Grain amplitude and surface-texture weight at lateral positions ``d`` (metres):
+    the road plane's surfaces, and beyond a kerb the raised plane's (the ground texture
+    bakes them in, so the renderer does not look them up per pixel)."""
+    out = np.zeros((2, len(d)))
+    default = surfaces.get(DEFAULT_SURFACE)
+    if default is not None:
+        out[:] = _values(default)[3:, None]
+    beyond = np.zeros(len(d), dtype=bool)
+    for k in layout.kerbs:
+        beyond |= (d >= k.offset_m) if k.side > 0 else (d < k.offset_m)
+    for raised in (False, True):
+        strips = [st for st in layout.strips if st.raised == raised]
+        where = beyond if raised else ~beyond
+        if strips:
+            first = min(strips, key=lambda st: st.d0)
+            last = max(strips, key=lambda st: st.d1)
+            lo, hi = first.d0, last.d1
+            out[:, where & (d < lo)] = _values(surfaces[first.surface])[3:, None]
+            out[:, where & (d >= hi)] = _values(surfaces[last.surface])[3:, None]
+            for st in strips:
+                out[:, where & (d >= st.d0) & (d < st.d1)] = _values(
+                    surfaces[st.surface])[3:, None]
+    return out[0], out[1]
+
+
 def _values(look) -> np.ndarray:
     """A surface's table row; ``surface``: the weight of the texture's surface channel
     (ground features on asphalt, paving or sleepers elsewhere, whichever it has)."""

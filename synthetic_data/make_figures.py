@@ -2,7 +2,10 @@
 
     .venv/bin/python synthetic_data/make_figures.py [--out docs/images]
 
-* ``synthetic_grid.png``: both scenarios, clean and under every condition at strength 1.
+* ``synthetic_grid.png``: both scenarios, clean and under every condition at strength 1
+  (highway: its varied world).
+* ``synthetic_vs_real.jpg``: real KITTI road frames (``um``, read from ``../shared/data``)
+  beside varied-world highway frames of as many seeds, the plain world below for contrast.
 * ``synthetic_gem_vs_sim.png``: a ``gem`` frame beside the simulator's ``test.png`` (read
   from ``../shared/data``; this tool may read it, the generator never does).
 * ``synthetic_labels.png``: a frame with its labelled polylines and lane mask.
@@ -66,6 +69,34 @@ def grid(out: Path) -> Path:
     return path
 
 
+REAL_FRAMES = ("um_000002", "um_000012", "um_000026", "um_000037", "um_000042", "um_000046")
+VARIED_SEEDS = (1004, 1011, 1017, 1019, 1021, 1013)
+
+
+def synthetic_vs_real(out: Path) -> Path | None:
+    """Real KITTI frames (left) beside varied-world frames (right), plain world below."""
+    from synthetic_data import render_sequence
+    real_dir = SHARED / "kitti_road" / "training" / "image_2"
+    if not real_dir.is_dir():
+        print(f"skipping synthetic_vs_real.jpg: {real_dir} is absent", file=sys.stderr)
+        return None
+    size = (414, 125)
+    real = [_tile(cv2.imread(str(real_dir / f"{n}.png"))[:, :, ::-1], size, f"real KITTI {n}")
+            for n in REAL_FRAMES]
+    synth = [_tile(next(iter(render_sequence("highway", n_frames=1, seed=s))).rgb, size,
+                   f"synthetic highway seed {s}") for s in VARIED_SEEDS]
+    plain = [_tile(next(iter(render_sequence("highway", n_frames=1, seed=s, world="plain")))
+                   .rgb, size, f"plain world seed {s}") for s in VARIED_SEEDS[:2]]
+    rows = [np.hstack([r, np.zeros((size[1], 6, 3), np.uint8), s])
+            for r, s in zip(real, synth, strict=True)]
+    rows.append(np.hstack([plain[0], np.zeros((size[1], 6, 3), np.uint8), plain[1]]))
+    sep = np.zeros((4, rows[0].shape[1], 3), np.uint8)
+    grid_img = np.vstack([x for r in rows for x in (r, sep)][:-1])
+    path = out / "synthetic_vs_real.jpg"
+    cv2.imwrite(str(path), grid_img, [cv2.IMWRITE_JPEG_QUALITY, 82])
+    return path
+
+
 def gem_vs_sim(out: Path) -> Path | None:
     sim_path = SHARED / "mp1" / "frames" / "test.png"
     if not sim_path.is_file():
@@ -87,7 +118,9 @@ def gem_vs_sim(out: Path) -> Path | None:
 
 
 def labels_picture(out: Path) -> Path:
-    frame = _frame("highway", {"vehicles": 1.0}, seed=3, index=0)
+    from synthetic_data import render_sequence
+    frame = next(iter(render_sequence("highway", n_frames=1, seed=5, params={
+        "road_kind": "urban", "right_border": "kerb"})))
     bgr = np.ascontiguousarray(frame.rgb[:, :, ::-1])
     colours = {"ego_left": (0, 0, 255), "ego_right": (0, 255, 0), "other": (255, 128, 0)}
     overlay = bgr.copy()
@@ -97,8 +130,11 @@ def labels_picture(out: Path) -> Path:
     overlay[m] = lut[frame.mask[m]]
     for lane in frame.label["lanes"]:
         for x, y in lane["points_px"]:
-            cv2.circle(overlay, (int(round(x)), int(round(y))), 3, colours[lane["role"]], -1,
-                       cv2.LINE_AA)
+            centre = (int(round(x)), int(round(y)))
+            if lane["kind"] == "kerb":     # kerbs: rings, paint: dots
+                cv2.circle(overlay, centre, 4, colours[lane["role"]], 2, cv2.LINE_AA)
+            else:
+                cv2.circle(overlay, centre, 3, colours[lane["role"]], -1, cv2.LINE_AA)
     both = np.vstack([bgr, overlay])
     small = cv2.resize(both, (828, 500), interpolation=cv2.INTER_AREA)
     path = out / "synthetic_labels.png"
@@ -112,7 +148,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    for path in (grid(out), gem_vs_sim(out), labels_picture(out)):
+    for path in (grid(out), synthetic_vs_real(out), gem_vs_sim(out), labels_picture(out)):
         if path is not None:
             print(f"wrote {path} ({path.stat().st_size // 1024} KiB)")
     return 0

@@ -67,14 +67,39 @@ def kitti_frames():
         yield np.ascontiguousarray(rgb), road
 
 
+def _plain_road_area(label: dict) -> np.ndarray:
+    """The plain world's asphalt between its edges, from a label's pose and homography
+    (its frames carry no area masks)."""
+    import torch
+
+    from synthetic_data.road import RoadPose, ground_to_road
+    w, h = label["image_size"]
+    lay = label["params"]["layout"]
+    pose = RoadPose(label["s_m"], label["curvature_inv_m"], label["ego_offset_m"],
+                    label["heading_rad"])
+    K = np.array([[label["camera"]["fx"], 0, label["camera"]["cx"]],
+                  [0, label["camera"]["fy"], label["camera"]["cy"]], [0, 0, 1.0]])
+    from synthetic_data.renderer import rotation
+    c = label["camera"]
+    R = rotation(c["pitch"], c["yaw"], c["roll"])
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    # pixel rays in the level frame (X right, Y down, Z ahead), to the road plane Y = h
+    rays = np.stack([xx, yy, np.ones_like(xx)], axis=-1) @ np.linalg.inv(K).T @ R
+    t = c["height_m"] / np.maximum(rays[..., 1], 1e-9)
+    X, Z = rays[..., 0] * t, rays[..., 2] * t
+    below = rays[..., 1] > 1e-4
+    _, d = ground_to_road(torch.from_numpy(X), torch.from_numpy(Z), pose)
+    d = d.numpy()
+    return below & (d > lay["asphalt_left_m"]) & (d < lay["asphalt_right_m"]) & (Z < 150)
+
+
 def synthetic_frames(seeds: int, frames: int, world: str):
     from synthetic_data import render_sequence
     for seed in range(seeds):
         for fr in render_sequence("highway", n_frames=frames, seed=1000 + seed, world=world):
             road = fr.road_area
-            if road is None:      # the plain world: the asphalt between its edges
-                road = fr.mask >= 0
-                road[:200] = False
+            if road is None:
+                road = _plain_road_area(fr.label)
             yield fr.rgb, road
 
 

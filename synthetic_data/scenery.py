@@ -33,7 +33,8 @@ from synthetic_data.road import RoadLayout
 
 FACADES = ((236, 232, 222), (222, 210, 186), (200, 196, 190), (170, 166, 160),
            (176, 96, 72), (214, 196, 150), (240, 240, 238), (150, 140, 128))
-FOLIAGE_RGB = ((52, 72, 38), (40, 60, 30), (70, 90, 46), (62, 74, 40), (86, 100, 52))
+# tree masses are dark in real frames (30-70 grey in the sun, darker in their own shade)
+FOLIAGE_RGB = ((38, 54, 28), (30, 44, 24), (52, 68, 34), (46, 56, 30), (64, 76, 40))
 METAL_RGB = ((120, 122, 124), (88, 92, 96), (150, 150, 146), (60, 74, 66))
 SIGN_RGB = ((200, 30, 30), (30, 70, 170), (240, 200, 40), (236, 236, 236), (30, 120, 60))
 VIEW_BEHIND_M = 8.0           # objects this far behind the camera may still be in view

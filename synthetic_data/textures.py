@@ -294,7 +294,7 @@ def _fill_wrapped(img: np.ndarray, poly_sd: np.ndarray, value: float) -> None:
         cv2.fillPoly(img, [_to_texels(p)], value, cv2.LINE_8, 4)
 
 
-GRAIN_STD = 40.0               # grain channel: 128 + 40 n for unit-std noise n
+GRAIN_SCALE = 88.0             # grain channel: 128 + 88 w n for unit-std noise n, weight w
 
 
 def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
@@ -302,11 +302,13 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
     """The sequence's ground texture on a 204.8 m x 51.2 m tile (5 cm texels), d = 0 at
     the tile's middle column, four channels in one gather:
 
-    * 0, grain (128 + 40 n): the road texture at the sequence's scale;
+    * 0, grain (128 + 88 w n): the road texture at the sequence's scale, times each
+      surface's grain amplitude ``w`` (by lateral position);
     * 1, wear (0-255): where paint wears away first;
     * 2, surface (128 = none): on asphalt, repair patches with straight edges, transverse
       and sealed seams, cracks, manholes and drain grates, a low-frequency tone; on paving
-      and ballast, the stones and joints, and the sleepers of tram tracks;
+      and ballast, the stones and joints, and the sleepers of tram tracks; times each
+      surface's weight;
     * 3, shadow (0-255): of the scenery's trees (dappled), buildings, poles, signs,
       fences and parked cars, for the sequence's sun.
     """
@@ -330,7 +332,10 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
         g = cv2.resize(np.ascontiguousarray(big[:cs, :cd]), (nd, ns),
                        interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
         g /= g.std() + 1e-6
-    grain = 128.0 + GRAIN_STD * np.clip(g, -3.1, 3.1)
+    from synthetic_data.cross_section import texture_weights
+    col_d = (np.arange(nd) + 0.5) * t - 0.5 * nd * t
+    grain_w, surface_w = texture_weights(layout, look.surfaces, col_d)
+    grain = 128.0 + GRAIN_SCALE * np.clip(g, -3.1, 3.1) * grain_w[None, :].astype(np.float32)
     wear = shifted("wear")
     feat = 128.0 + shifted("tone") * float(rng.uniform(2.0, 8.0))
     feat = feat.astype(np.float32)
@@ -388,7 +393,6 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
                              (s0, d0 + 0.35 * k.side)])
             _fill_wrapped(feat, poly, 55.0)
     # detail beside the asphalt: paving stones, sleepers across the tracks of ballast beds
-    col_d = (np.arange(nd) + 0.5) * t - 0.5 * nd * t
     detail_cols = np.ones(nd, dtype=bool)
     for st in layout.strips:
         if look.surfaces[st.surface].features > look.surfaces[st.surface].detail:
@@ -403,6 +407,7 @@ def make_world_texture(layout, look, shadow_polys, rng: np.random.Generator,
         c1 = int(np.clip((tc + 1.3) / t + nd / 2, 0, nd))
         sleeper = (np.arange(ns) % (0.6 / t)) < (0.25 / t)
         surface[:, c0:c1] = np.where(sleeper[:, None], 168.0, 128.0 + 22.0 * ballast[:, c0:c1])
+    surface = 128.0 + (surface - 128.0) * surface_w[None, :].astype(np.float32)
     # shadows of the scenery
     tree = np.zeros(WORLD_TILE, np.float32)
     solid = np.zeros(WORLD_TILE, np.float32)

@@ -42,7 +42,7 @@ from synthetic_data.renderer import (
 from synthetic_data.road import road_affine, road_to_ground
 from synthetic_data.scenarios import Scenario
 from synthetic_data.textures import (
-    GRAIN_STD,
+    GRAIN_SCALE,
     GroundTexture,
     fractal_noise,
     make_world_texture,
@@ -260,17 +260,15 @@ class VariedRenderer(Renderer):
         wlev = torch.from_numpy(self.wtex.level_for_footprint(2.0 * fp))[:, None]
         half_s = s_world
         wp = self.wtex.sample(half_s, half_d, wlev)
-        half_idx = idx[:, ::2].contiguous()
-        fade = self._grain_fade(z_row, fw_s_row)[:, None] / (GRAIN_STD / 255.0)
+        # (each surface's grain amplitude and texture weight are baked into the texture)
+        fade = self._grain_fade(z_row, fw_s_row)[:, None] / GRAIN_SCALE
         grain = torch.bitwise_and(wp, 255).to(torch.float32)
-        grain.sub_(128.0).mul_(torch.from_numpy(fade / 255.0))
-        shade = grain.mul_(self.cs.lookup(half_idx, "grain")).add_(1.0)
+        shade = grain.sub_(128.0).mul_(torch.from_numpy(fade)).add_(1.0)
         surf = torch.bitwise_right_shift(wp, 16).bitwise_and_(255).to(torch.float32)
-        surf.sub_(128.0).mul_(self.cs.lookup(half_idx, "surface")).mul_(1.0 / 128.0).add_(1.0)
-        shade.mul_(surf)
+        shade.addcmul_(shade, surf.sub_(128.0), value=1.0 / 128.0)
         shadow = torch.bitwise_right_shift(wp, 24).bitwise_and_(255).to(torch.float32)
-        shade.mul_(shadow.mul_(-world.sun.shadow_darkness / 255.0).add_(1.0))
-        del surf, shadow, half_idx
+        shade.addcmul_(shade, shadow, value=-world.sun.shadow_darkness / 255.0)
+        del surf, shadow
         # -- paint wear (the world's and the worn condition's) and snow cover
         worn = cond.get("worn", 0.0)
         snow = cond.get("snow", 0.0)
@@ -325,11 +323,14 @@ class VariedRenderer(Renderer):
         hz = self._haze_rows(spec, z_row)
         # -- colour, planar: (albedo + paint) * shade (* (1 - haze) + haze colour)
         colours = {"white": self.c_white, "yellow": self.c_yellow}
+        # a (1 - sum cov) + sum cov * paint colour (the lines never overlap)
+        keep = torch.sub(1.0, paint["white"])
+        if "yellow" in paint:
+            keep.sub_(paint["yellow"])
         for ch in range(3):
-            a = albedo[ch]
+            a = albedo[ch].mul_(keep)
             for name, cv in paint.items():
-                # a + cov * (paint - a)
-                a.addcmul_(cv, torch.sub(float(colours[name][ch]), a))
+                a.add_(cv, alpha=float(colours[name][ch]))
         rgb = out[r0:]
         if snow:
             for ch in range(3):
@@ -491,13 +492,15 @@ class _LateralArea:
 
 
 def _double_columns(x: torch.Tensor, width: int) -> torch.Tensor:
-    """(h, ceil(width / 2)) sampled every other column -> (h, width), each value twice."""
-    h, n = x.shape
-    return x[:, :, None].expand(h, n, 2).reshape(h, 2 * n)[:, :width]
+    """(h, width / 2) sampled every other column -> (h, width), each value twice
+    (OpenCV's nearest-neighbour resize: the fastest way on one core)."""
+    h = x.shape[0]
+    return torch.from_numpy(cv2.resize(x.contiguous().numpy(), (width, h),
+                                       interpolation=cv2.INTER_NEAREST))
 
 
 def _double_columns_int(x: torch.Tensor, width: int) -> torch.Tensor:
-    return _double_columns(x, width).contiguous()
+    return _double_columns(x, width)
 
 
 def _fine_noise(h: int, w: int) -> torch.Tensor:
