@@ -114,6 +114,103 @@ def _polyline(scn: Scenario, spec: FrameSpec, m: Marking | Kerb, r: Rendered,
                                                          strict=True)], coeffs
 
 
+def _polylines_batch(scn: Scenario, spec: FrameSpec, bounds, r: Rendered,
+                     effects: Effects) -> list[tuple[list[list[float]], list[float] | None]]:
+    """:func:`_polyline` for all borders at once (the varied world: coarse sampling, the
+    bird's-eye fit by batched normal equations on a scaled distance)."""
+    c, bev, road = scn.camera, scn.bev, scn.road
+    W, H = c.image_size
+    n_b = len(bounds)
+    if not n_b:
+        return []
+    z_far = road.label_z_max_m or 1.5 * bev.z_far_m
+    s = _samples(z_far * 1.5 + 10.0, True)
+    offs = np.array([b.offset_m for b in bounds])
+    S = np.broadcast_to(s, (n_b, len(s)))
+    x, z = road_to_ground(S, np.broadcast_to(offs[:, None], S.shape), spec.pose)
+    # X = a Z^2 + b Z + c over the view's range, in t = Z / scale for a well-posed system
+    fit = (z >= bev.z_near_m) & (z <= bev.z_far_m)
+    scale = bev.z_far_m
+    t = z / scale
+    A = np.stack([t * t, t, np.ones_like(t)], axis=-1) * fit[..., None]
+    AtA = np.einsum("lni,lnj->lij", A, A)
+    Atx = np.einsum("lni,ln->li", A, x)
+    enough = fit.sum(axis=1) >= 3
+    coeffs = [None] * n_b
+    if enough.any():
+        sol = np.linalg.solve(AtA[enough], Atx[enough][..., None])[..., 0]
+        for j, (a, b_, c0) in zip(np.nonzero(enough)[0], sol, strict=True):
+            coeffs[j] = [float(a / scale ** 2), float(b_ / scale), float(c0)]
+    G = r.ground_to_image
+    p0 = G[0, 0] * x + G[0, 1] * z + G[0, 2]
+    p1 = G[1, 0] * x + G[1, 1] * z + G[1, 2]
+    p2 = G[2, 0] * x + G[2, 1] * z + G[2, 2]
+    ok = (p2 > 1e-9) & (z > 0.5) & (z <= z_far)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px, py = p0 / p2, p1 / p2
+    bottom = H - 1 - c.hood_rows_px
+    ok &= (px >= 0.5) & (px <= W - 1.5) & (py >= 0) & (py <= bottom)
+    zz = np.maximum(z, 1e-6)
+    for j, m in enumerate(bounds):
+        if isinstance(m, Kerb):
+            ok[j] &= m.height_m * c.fy / zz[j] >= 1.0
+            nx, nz = road_normal(s, spec.pose)
+            facing = m.side * (x[j] * nx + z[j] * nz)
+            ok[j] &= facing * m.height_m / c.height_m >= 0.6 * z[j] / c.fx
+        else:
+            ok[j] &= m.width_m * c.fx / zz[j] >= 1.5
+            if m.dashed:
+                period = m.dash_m + m.gap_m
+                phase = np.mod(spec.pose.s_m + s - m.phase_m, period)
+                margin = 1.5 * z[j] ** 2 / (c.fy * c.height_m) + 0.05
+                ok[j] &= (phase > margin) & (phase < m.dash_m - margin)
+    ix = np.clip(np.rint(np.nan_to_num(px)), 0, W - 1).astype(np.int64)
+    iy = np.clip(np.rint(np.nan_to_num(py)), 0, H - 1).astype(np.int64)
+    ok &= ~r.occluded[iy, ix]
+    paint = np.array([not isinstance(m, Kerb) for m in bounds])
+    alpha_ok = None
+    if r.paint_alpha is not None:
+        alpha_ok = r.paint_alpha[iy, ix] >= effects.paint_visible_alpha + 0.1
+        ok &= alpha_ok | ~paint[:, None]
+    step = road.label_row_step_px
+    out = []
+    for j in range(n_b):
+        pts = _crossings(ok[j], px[j], py[j], bottom, step, W, r,
+                         effects if paint[j] else None)
+        out.append((pts, coeffs[j]))
+    return out
+
+
+def _crossings(ok, px, py, bottom, step, W, r: Rendered, effects) -> list[list[float]]:
+    """The nearest crossing of every ``step``-th row by the visible segments of a line."""
+    both = ok[:-1] & ok[1:]
+    y0, y1 = py[:-1], py[1:]
+    seg = np.nonzero(both & (y0 != y1))[0]
+    if not len(seg):
+        return []
+    lo = np.minimum(y0[seg], y1[seg])
+    hi = np.maximum(y0[seg], y1[seg])
+    k_lo = np.maximum(np.ceil((bottom - hi) / step).astype(np.int64), 0)
+    k_hi = np.minimum(np.floor((bottom - lo) / step).astype(np.int64), int(bottom // step))
+    n = np.maximum(k_hi - k_lo + 1, 0)
+    if not n.sum():
+        return []
+    seg_k = np.repeat(seg, n)
+    ks = np.repeat(k_lo, n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+    ks_u, first = np.unique(ks, return_index=True)
+    i = seg_k[first]
+    row = bottom - step * ks_u.astype(np.float64)
+    t = (row - y0[i]) / (y1[i] - y0[i])
+    x_k = px[i] + t * (px[i + 1] - px[i])
+    H = r.occluded.shape[0]
+    jx = np.clip(np.rint(x_k), 0, W - 1).astype(np.int64)
+    jy = np.clip(row.astype(np.int64), 0, H - 1)
+    keep = ~r.occluded[jy, jx]
+    if effects is not None and r.paint_alpha is not None:
+        keep &= r.paint_alpha[jy, jx] >= effects.paint_visible_alpha + 0.1
+    return [[round(float(a), 2), float(b)] for a, b in zip(x_k[keep], row[keep], strict=True)]
+
+
 def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: int,
                 effects: Effects, params: dict) -> dict:
     """The ``labels.jsonl`` record of frame ``frame``."""
@@ -122,8 +219,12 @@ def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: i
     ckpt = from_camera(scn.name, c.image_size, bev.bev_size, bev.metres_per_pixel,
                        bev.z_near_m, camera)
     lanes = []
-    for m in spec.layout.boundaries:
-        pts, coeffs = _polyline(scn, spec, m, r, effects)
+    bounds = spec.layout.boundaries
+    if scn.world == "varied":
+        polys = _polylines_batch(scn, spec, bounds, r, effects)
+    else:         # the plain world, exactly as it always was
+        polys = [_polyline(scn, spec, m, r, effects) for m in bounds]
+    for m, (pts, coeffs) in zip(bounds, polys, strict=True):
         if isinstance(m, Kerb):
             lanes.append({"id": m.id, "role": m.role, "kind": "kerb", "color": None,
                           "dashed": False, "width_m": m.top_width_m, "height_m": m.height_m,

@@ -60,6 +60,28 @@ def lateral_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
     return r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
 
 
+def lateral_pair(qt: torch.Tensor, qn: torch.Tensor, k: float, e: float | None,
+                 offset_m: float) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """``d`` of the ground point and, when ``e`` is given, of the point ``(1 - e)`` of the
+    way to it from the camera's foot (``offset_m`` right of the centre-line), sharing the
+    work: ``qt1 = (1 - e) qt``, ``qn1 = (1 - e) qn + e offset``, so
+    ``|q1|^2 = (1 - e)^2 |q|^2 + 2 e (1 - e) offset qn + (e offset)^2``."""
+    if e is None:
+        return lateral_only(qt, qn, k), None
+    f, eo = 1.0 - e, e * offset_m
+    if k == 0.0:
+        return qn, torch.mul(qn, f).add_(eo)
+    r2 = torch.mul(qn, qn).addcmul_(qt, qt)
+    r2b = torch.mul(r2, f * f).add_(qn, alpha=2.0 * f * eo).add_(eo * eo)
+    # d1 = (2 qn1 - k |q1|^2) / (1 + sqrt(1 - 2 k qn1 + k^2 |q1|^2))
+    den1 = torch.mul(r2b, k * k).add_(qn, alpha=-2.0 * k * f).add_(1.0 - 2.0 * k * eo)
+    den1.sqrt_().add_(1.0)
+    d1 = r2b.mul_(-k).add_(qn, alpha=2.0 * f).add_(2.0 * eo).div_(den1)
+    den = den1.copy_(r2).mul_(k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
+    d = r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
+    return d, d1
+
+
 def arc_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
     """``s`` of :func:`~synthetic_data.road.local_to_road` without ``d`` (consumes both)."""
     if k == 0.0:
@@ -198,16 +220,12 @@ class VariedRenderer(Renderer):
               + (self.u * float(Q[1, 0]))[None]).mul_(inv_w)
         del inv_w
         k = pose.curvature_inv_m
-        d1 = None
-        if layout.kerbs:
-            # the raised plane beyond the kerbs (one step height per road): the ray meets
-            # it (1 - e) of the way to the road
-            e = layout.kerbs[0].height_m / c.height_m
-            d1 = lateral_only(torch.mul(qt, 1.0 - e),
-                              torch.mul(qn, 1.0 - e).add_(e * pose.offset_m), k)
         # along the road (dashes, textures, shading) every other column is enough
         s_half = arc_only(qt[:, ::2].contiguous(), qn[:, ::2].contiguous(), k)
-        d = lateral_only(qt, qn, k)
+        # across it: d on the road plane and, beyond the kerbs (one step height per road),
+        # d1 on the raised plane, which the ray meets (1 - e) of the way to the road
+        e = layout.kerbs[0].height_m / c.height_m if layout.kerbs else None
+        d, d1 = lateral_pair(qt, qn, k, e, pose.offset_m)
         del qt, qn
         rows = np.arange(r0, self.H, dtype=np.float64)
         g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
