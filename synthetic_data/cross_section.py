@@ -111,6 +111,14 @@ class CrossSection:
             lut[m.id] = 2 if m.dashed else 1       # 1: paint, 2: dashed paint
         self.paint_lut = lut
 
+    def to_index(self, d):
+        """Fractional table index ``(d - d_min) / RES_M`` of lateral positions (metres)."""
+        return (d - self.d_min) * (1.0 / RES_M)
+
+    def clamp_index(self, di: torch.Tensor) -> torch.Tensor:
+        """Level-0 index (int32) of fractional indices ``di`` (clamped in place)."""
+        return di.clamp_(0.0, self.n - 1).to(torch.int32)
+
     def base_index(self, d: torch.Tensor) -> torch.Tensor:
         """Level-0 index (int32) of lateral positions ``d`` (metres, any shape)."""
         return torch.sub(d, self.d_min).mul_(1.0 / RES_M).clamp_(0.0, self.n - 1).to(

@@ -25,6 +25,7 @@ import math
 import cv2
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from synthetic_data.conditions import DEFAULT_EFFECTS, Effects
 from synthetic_data.cross_section import CrossSection
@@ -58,6 +59,19 @@ def lateral_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
     r2 = torch.mul(qn, qn).addcmul_(qt, qt)
     den = torch.mul(r2, k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
     return r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
+
+
+GEOMETRY_STEP = 8     # columns between exact road coordinates (interpolated between)
+
+
+def _interpolate_columns(x: torch.Tensor, width: int, every: int) -> torch.Tensor:
+    """(h, n) values at columns 0, GEOMETRY_STEP, ... -> (h, ceil(width / every)) float32
+    values at columns 0, every, 2 every, ... (linear)."""
+    n = x.shape[1]
+    span = (n - 1) * GEOMETRY_STEP
+    out = F.interpolate(x.to(torch.float32)[None], size=span // every + 1, mode="linear",
+                        align_corners=True)[0]
+    return out[:, :(width + every - 1) // every].contiguous()
 
 
 def lateral_pair(qt: torch.Tensor, qn: torch.Tensor, k: float, e: float | None,
@@ -120,6 +134,8 @@ class VariedRenderer(Renderer):
         self._mover_shapes = [car_shapes(m.car, light) for m in world.movers]
         self._condition_cars: dict = {}
         self._out = torch.empty((self.H, self.W, 3), dtype=torch.float32)
+        self.coarse_u = torch.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
+                                     dtype=torch.float64)
         self._obj = np.zeros((self.H, self.W), dtype=np.uint8)
 
     # ------------------------------------------------------------------ overrides
@@ -210,30 +226,44 @@ class VariedRenderer(Renderer):
         pose, layout = spec.pose, spec.layout
         v = self.v[r0:]
         Hf = Hig.astype(np.float64)
-        w = (v * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] + (self.u * float(Hf[2, 0]))[None]
-        w_raw_band = w[: max(r1 - r0, 0)].clone() if r1 > r0 else None
+        w_raw_band = None
+        if r1 > r0:      # the horizon's band (anti-aliased below), every pixel
+            vb = v[: r1 - r0]
+            w_raw_band = (vb * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] \
+                + (self.u * float(Hf[2, 0]))[None]
+        # the road coordinates of every GEOMETRY_STEP-th column, interpolated: along a row
+        # they are smooth (under 0.5 mm off within 60 m, 5 mm at 150 m where a pixel is
+        # 20 cm wide), and the interpolation costs a fraction of the exact formulas
+        cols = self.coarse_u
+        vd = v.to(torch.float64)
+        w = (vd * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] + (cols * float(Hf[2, 0]))[None]
         inv_w = w.clamp_(min=W_MIN).reciprocal_()
         Q = road_affine(pose) @ Hf
-        qt = ((v * float(Q[0, 1]) + float(Q[0, 2]))[:, None]
-              + (self.u * float(Q[0, 0]))[None]).mul_(inv_w)
-        qn = ((v * float(Q[1, 1]) + float(Q[1, 2]))[:, None]
-              + (self.u * float(Q[1, 0]))[None]).mul_(inv_w)
-        del inv_w
+        qt = ((vd * float(Q[0, 1]) + float(Q[0, 2]))[:, None]
+              + (cols * float(Q[0, 0]))[None]).mul_(inv_w)
+        qn = ((vd * float(Q[1, 1]) + float(Q[1, 2]))[:, None]
+              + (cols * float(Q[1, 0]))[None]).mul_(inv_w)
+        del inv_w, w
         k = pose.curvature_inv_m
-        # along the road (dashes, textures, shading) every other column is enough
-        s_half = arc_only(qt[:, ::2].contiguous(), qn[:, ::2].contiguous(), k)
-        # across it: d on the road plane and, beyond the kerbs (one step height per road),
-        # d1 on the raised plane, which the ray meets (1 - e) of the way to the road
+        # across the road: d on the road plane and, beyond the kerbs (one step height per
+        # road), d1 on the raised plane, which the ray meets (1 - e) of the way to the road
         e = layout.kerbs[0].height_m / c.height_m if layout.kerbs else None
-        d, d1 = lateral_pair(qt, qn, k, e, pose.offset_m)
-        del qt, qn
+        d_c, d1_c = lateral_pair(qt, qn.clone(), k, e, pose.offset_m)
+        s_c = arc_only(qt, qn, k)
+        cs = self.cs
+        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res
+        di = _interpolate_columns(cs.to_index(d_c), self.W, 1)
+        d1i = None if d1_c is None else _interpolate_columns(cs.to_index(d1_c), self.W, 1)
+        # along the road (dashes, textures, shading) every other column is enough
+        s_half = _interpolate_columns(s_c, self.W, 2)
+        half_d = _interpolate_columns(d_c, self.W, 2)
+        del qt, qn, d_c, d1_c, s_c
         rows = np.arange(r0, self.H, dtype=np.float64)
         g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
         z_row = g[1] / np.maximum(g[2], W_MIN)
         fw_s_row = np.abs(np.gradient(z_row)) + z_row / c.fx * abs(math.sin(pose.heading_rad))
         fw_s_row = np.maximum(fw_s_row, 1e-3)
         # lateral footprint |grad d|_1 of a pixel (finite differences, every other column)
-        half_d = d[:, ::2]
         fw = torch.empty_like(s_half)
         torch.sub(half_d[:, 1:], half_d[:, :-1], out=fw[:, :-1])
         fw[:, -1] = fw[:, -2]
@@ -243,22 +273,22 @@ class VariedRenderer(Renderer):
         dv[-1] = dv[-2]
         fw.add_(dv.abs_()).clamp_(min=1e-4)
         del dv
-        cs = self.cs
         # -- the cross-section: colour, paint and mask values by d (and by d on the raised
         #    plane where the ray meets it beyond a kerb)
         lv = _double_columns(cs.level(fw), self.W)
-        base = cs.base_index(d)
+        base = cs.clamp_index(di)
         ids = cs.lookup_ids(base)
         idx = base.add_(lv)
         raised_any = None
-        if d1 is not None:
+        if d1i is not None:
             for kerb in layout.kerbs:
-                raised = (d1 >= kerb.offset_m) if kerb.side > 0 else (d1 <= kerb.offset_m)
+                kb = float(cs.to_index(kerb.offset_m))
+                raised = (d1i >= kb) if kerb.side > 0 else (d1i <= kb)
                 raised_any = raised if raised_any is None else raised_any.logical_or_(raised)
-            ridx = cs.base_index(d1).add_(lv).add_(cs.raised_offset)
+            ridx = cs.clamp_index(d1i).add_(lv).add_(cs.raised_offset)
             idx = torch.where(raised_any, ridx, idx)
             ids.masked_fill_(raised_any, 0)
-            del ridx
+            del ridx, d1i
         del lv
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
         s_world = s_half.add_(pose.s_m)
@@ -337,7 +367,8 @@ class VariedRenderer(Renderer):
             ids.masked_fill_((kind > 0) & (alpha < fxs.paint_visible_alpha), 0)
         mask[r0:] = ids
         if snow:
-            road = self._road_cover(layout, d, _double_columns(fw, self.W), raised_any)
+            road = self._road_cover(layout, _double_columns(half_d, self.W),
+                                    _double_columns(fw, self.W), raised_any)
         hz = self._haze_rows(spec, z_row)
         # -- colour, planar: (albedo + paint) * shade (* (1 - haze) + haze colour)
         colours = {"white": self.c_white, "yellow": self.c_yellow}
@@ -354,7 +385,7 @@ class VariedRenderer(Renderer):
             for ch in range(3):
                 torch.mul(albedo[ch], shade, out=rgb[..., ch])
             soft = _double_columns_int(soft, self.W)
-            self._snow(spec, soft, d, road, layout, shade, rgb)
+            self._snow(spec, soft, _double_columns(half_d, self.W), road, layout, shade, rgb)
             if hz is not None:
                 far = self._fog_colour(spec)
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
@@ -379,11 +410,12 @@ class VariedRenderer(Renderer):
         # -- the ego lane's and the road's areas (on the road plane), made on demand
         left = [b for b in layout.boundaries if b.role == "ego_left"]
         right = [b for b in layout.boundaries if b.role == "ego_right"]
-        areas = {"road": _LateralArea(d, raised_any, gcov, r0, (self.H, self.W),
-                                      layout.asphalt_left_m, layout.asphalt_right_m)}
+        ti = cs.to_index
+        areas = {"road": _LateralArea(di, raised_any, gcov, r0, (self.H, self.W),
+                                      ti(layout.asphalt_left_m), ti(layout.asphalt_right_m))}
         if left and right:
-            areas["ego"] = _LateralArea(d, raised_any, gcov, r0, (self.H, self.W),
-                                        left[0].offset_m, right[0].offset_m)
+            areas["ego"] = _LateralArea(di, raised_any, gcov, r0, (self.H, self.W),
+                                        ti(left[0].offset_m), ti(right[0].offset_m))
         ego = areas
         alpha_full = None
         if alpha is not None:
@@ -487,9 +519,9 @@ _MATERIAL_LUT[:len(MATERIAL_TEXTURE)] = np.rint(np.asarray(MATERIAL_TEXTURE) * 5
 
 class _LateralArea:
     """A band of the road plane (``left_m < d < right_m``: the ego lane between its
-    borders, the road between the asphalt's edges), computed from the frame's lateral
-    coordinates when asked for (``np.asarray(area)``): (H, W) bool, below the horizon,
-    not raised, not occluded."""
+    borders, the road between the asphalt's edges; here all in the cross-section's index
+    units), computed from the frame's lateral coordinates when asked for
+    (``np.asarray(area)``): (H, W) bool, below the horizon, not raised, not occluded."""
 
     def __init__(self, d, raised, gcov, r0, shape, left_m, right_m):
         self.d, self.raised, self.gcov, self.r0, self.shape = d, raised, gcov, r0, shape
