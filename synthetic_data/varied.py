@@ -134,6 +134,7 @@ class VariedRenderer(Renderer):
         self._mover_shapes = [car_shapes(m.car, light) for m in world.movers]
         self._condition_cars: dict = {}
         self._out = torch.empty((self.H, self.W, 3), dtype=torch.float32)
+        self._planes = torch.empty((3, self.H, self.W), dtype=torch.float32)
         self.coarse_u = torch.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
                                      dtype=torch.float64)
         self._obj = np.zeros((self.H, self.W), dtype=np.uint8)
@@ -294,11 +295,10 @@ class VariedRenderer(Renderer):
         s_world = s_half.add_(pose.s_m)
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
         white = cs.lookup(idx, "solid")
-        dash = None
+        dash_half = None
         if cs.dash_pattern is not None:
-            dash = _double_columns(self._dash_coverage(s_world, cs.dash_pattern, ifw_s,
-                                                       fw_s_row), self.W)
-            white.addcmul_(cs.lookup(idx, "dash"), dash)
+            dash_half = self._dash_coverage(s_world, cs.dash_pattern, ifw_s, fw_s_row)
+            white.addcmul_(cs.lookup(idx, "dash"), _double_columns(dash_half, self.W))
         paint = {"white": white}
         if cs.has_yellow:
             paint["yellow"] = cs.lookup(idx, "yellow")
@@ -357,14 +357,25 @@ class VariedRenderer(Renderer):
                        value=world.photometric.fine_texture)
         # -- the mask: ids from the table; dashed paint only on the dashes, worn or snowed
         #    paint not at all; kerbs (and everything else) unaffected
+        #    (the conditions every other column, like the dashes and the wear they test)
         kind = torch.from_numpy(cv2.LUT(ids.numpy(), cs.paint_lut))
-        if dash is not None:
-            ids.masked_fill_((kind == 2) & (dash < 0.5), 0)
+        gone = None            # solid paint gone, dashed paint gone (uint8, half)
         if alpha is not None:
+            faded = (alpha < fxs.paint_visible_alpha).to(torch.uint8)
+            gone = (faded, faded if dash_half is None else
+                    faded.bitwise_or((dash_half < 0.5).to(torch.uint8)))
             alpha = _double_columns(alpha, self.W)
             for cv in paint.values():
                 cv.mul_(alpha)
-            ids.masked_fill_((kind > 0) & (alpha < fxs.paint_visible_alpha), 0)
+        elif dash_half is not None:
+            gone = (None, (dash_half < 0.5).to(torch.uint8))
+        if gone is not None:
+            solid_gone, dashed_gone = (None if g is None else _double_columns(g, self.W).bool()
+                                       for g in gone)
+            kill = (kind == 2).logical_and_(dashed_gone)
+            if solid_gone is not None:
+                kill.logical_or_((kind == 1).logical_and_(solid_gone))
+            ids.masked_fill_(kill, 0)
         mask[r0:] = ids
         if snow:
             road = self._road_cover(layout, _double_columns(half_d, self.W),
@@ -381,23 +392,28 @@ class VariedRenderer(Renderer):
             for name, cv in paint.items():
                 a.add_(cv, alpha=float(colours[name][ch]))
         rgb = out[r0:]
+        # planes composed contiguously, then one interleaving copy into the image
+        planes = self._planes[:, :rgb.shape[0]]
         if snow:
             for ch in range(3):
-                torch.mul(albedo[ch], shade, out=rgb[..., ch])
+                torch.mul(albedo[ch], shade, out=planes[ch])
+            rgb.copy_(planes.permute(1, 2, 0))
             soft = _double_columns_int(soft, self.W)
             self._snow(spec, soft, _double_columns(half_d, self.W), road, layout, shade, rgb)
             if hz is not None:
                 far = self._fog_colour(spec)
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
-        elif hz is not None:
-            shade.mul_(torch.sub(1.0, hz)[:, None])
-            far = self._fog_colour(spec)
-            for ch in range(3):
-                torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], shade,
-                              out=rgb[..., ch])
         else:
+            if hz is not None:
+                shade.mul_(torch.sub(1.0, hz)[:, None])
+                far = self._fog_colour(spec)
             for ch in range(3):
-                torch.mul(albedo[ch], shade, out=rgb[..., ch])
+                if hz is not None:
+                    torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], shade,
+                                  out=planes[ch])
+                else:
+                    torch.mul(albedo[ch], shade, out=planes[ch])
+            rgb.copy_(planes.permute(1, 2, 0))
         # -- anti-aliased horizon
         gcov = None
         if w_raw_band is not None:
