@@ -104,7 +104,8 @@ class Thresholds:
     (:mod:`lanetorch.threshold.marking`, percent contrast of a stripe of
     ``marking_width_m`` against the road ``marking_side_m`` either side of it). ``edge``:
     the band on the road-edge filter (:mod:`lanetorch.threshold.edge`, the step between
-    the road ``marking_side_m`` either side: kerbs, grass).
+    the road ``marking_side_m`` either side: kerbs, grass). ``marking_s``: where
+    enabled, the marking band counts only where HLS S is in it (a veto on vegetation).
     """
     gradient: Band = _band(25.0, 100.0)
     gradient_mode: str = field(default="magnitude",
@@ -113,6 +114,9 @@ class Thresholds:
                                 metadata=bounds(choices=("frame_max", "relative")))
     marking: Band = _band(30.0, 255.0, enabled=False)
     edge: Band = _band(30.0, 255.0, enabled=False)
+    # the marking band counts only where HLS S lies in this band: paint is white or grey
+    # (low S) or yellow; grass, leaves and gravel verges are textured and saturated
+    marking_s: Band = _band(0.0, 255.0, enabled=False)
     marking_width_m: tuple[float, float] = field(default=(0.08, 0.35),
                                                  metadata=bounds(0.0, 2.0, increasing=True))
     marking_side_m: float = field(default=0.25, metadata=bounds(0.0, 5.0, min_exclusive=True))

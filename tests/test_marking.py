@@ -97,6 +97,7 @@ def _relative_ckpt(marking: bool = True, gradient_mode: str = "x"):
         "relative"
     t.marking = Band(30.0, 255.0, enabled=marking)
     t.edge = Band(25.0, 200.0, enabled=marking)
+    t.marking_s = Band(0.0, 90.0, enabled=marking)   # the vegetation veto
     t.color.enabled = False
     return ckpt
 
@@ -138,3 +139,17 @@ def test_soft_marking_band_has_finite_gradients():
     rgb = bgr_to_tensor([bgr]).requires_grad_(True)
     binary(rgb, "soft").sum().backward()
     assert torch.isfinite(rgb.grad).all()
+
+
+def test_saturation_gate_vetoes_grass_not_paint():
+    ckpt = _relative_ckpt()
+    ckpt.thresholds.gradient.enabled = ckpt.thresholds.edge.enabled = False
+    bgr = cv2.imread(str(shared_path("kitti_road", "training", "image_2", "um_000008.png")))
+    gated = LaneBinary(ckpt)(bgr_to_tensor([bgr]), "hard")[0, 0].numpy()
+    ckpt.thresholds.marking_s.enabled = False
+    plain = LaneBinary(ckpt)(bgr_to_tensor([bgr]), "hard")[0, 0].numpy()
+    hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
+    green = (hls[..., 0] > 30) & (hls[..., 0] < 90) & (hls[..., 2] > 90)
+    # the gate removes most marking pixels on saturated green, few elsewhere
+    assert plain[green].sum() > 100 and gated[green].sum() == 0
+    assert gated[~green].sum() > 0.5 * plain[~green].sum()

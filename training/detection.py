@@ -41,7 +41,8 @@ class _Frame:
 def _thresholds_key(th) -> tuple:
     return tuple((n, b.low, b.high, b.enabled) for n, b in
                  ((n, getattr(th, n)) for n in ("gradient", "color", "white_l", "yellow_h",
-                                                "marking", "edge"))) + (th.yellow_s_min,)
+                                                "marking", "edge", "marking_s"))) \
+        + (th.yellow_s_min,)
 
 
 class DetectionScorer:
@@ -93,7 +94,10 @@ class DetectionScorer:
         for name in ("gradient", "marking", "edge", "white_l"):
             b = getattr(th, name)
             if b.enabled:
-                out |= level_band(frame.planes[name], b)
+                m = level_band(frame.planes[name], b)
+                if name == "marking" and th.marking_s.enabled and "marking_s" in frame.planes:
+                    m &= level_band(frame.planes["marking_s"], th.marking_s)
+                out |= m
         if th.color.enabled:
             out |= level_band(frame.planes["color"], th.color)
         if th.yellow_h.enabled:
@@ -148,11 +152,29 @@ class DetectionScorer:
             shares.append(float(np.mean(err <= self.tol_m)))
         return float(np.mean(shares))
 
+    def scores(self, th) -> np.ndarray:
+        """:meth:`frame_score` of every frame with ego labels, in order."""
+        return np.array([self.frame_score(f, th) for f in self.scored], np.float64)
+
     def score(self, th) -> float:
         """Mean over the frames with ego labels of :meth:`frame_score`."""
-        if not self.scored:
-            return 0.0
-        return float(np.mean([self.frame_score(f, th) for f in self.scored]))
+        return float(np.mean(self.scores(th))) if self.scored else 0.0
+
+
+class _Judge:
+    """Whether a change of settings is better: the mean score gains at least ``min_gain``
+    and none of ``folds`` contiguous blocks of the frames (other drives, other streets)
+    scores worse, so a change that helps some frames by hurting others is not taken."""
+
+    def __init__(self, n: int, folds: int, min_gain: float):
+        self.blocks = [np.arange(n)[k * n // folds:(k + 1) * n // folds]
+                       for k in range(max(1, min(folds, n)))]
+        self.min_gain = min_gain
+
+    def better(self, new: np.ndarray, old: np.ndarray) -> bool:
+        if len(new) == 0 or new.mean() <= old.mean() + self.min_gain:
+            return False
+        return all(new[b].mean() >= old[b].mean() - 1e-9 for b in self.blocks if len(b))
 
 
 # head settings the detection stage may choose among: pixels in runs shorter than this
@@ -164,18 +186,23 @@ HEAD_OPTIONS = {"bev_min_length_m": (0.0, 0.25, 0.5, 1.0),
 
 def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
                        sweeps: int = 3, min_gain: float = 0.005,
-                       steps: tuple[float, ...] = (4.0, 8.0, 16.0, 32.0),
-                       head_options: dict | None = None) -> tuple[object, dict, list]:
+                       steps: tuple[float, ...] = (4.0, 8.0, 16.0, 32.0, 64.0),
+                       head_options: dict | None = None,
+                       folds: int = 2) -> tuple[object, dict, list]:
     """Coordinate search on the detection score: each candidate band in turn is switched
     on or off, or has its low or high edge moved by one of ``steps`` (0-255 levels; hue
     by half), and each head setting of ``head_options`` (default :data:`HEAD_OPTIONS`)
     tries its values, keeping the best change that gains at least ``min_gain``; up to
-    ``sweeps`` rounds. Returns the thresholds, the head settings chosen and the trace
+    ``sweeps`` rounds, and only where none of ``folds`` contiguous blocks of the frames
+    gets worse (:class:`_Judge`: a search on a few dozen frames otherwise learns their
+    accidents). Returns the thresholds, the head settings chosen and the trace
     [(band or setting, change, score)]."""
     th = copy.deepcopy(th)
     head_options = HEAD_OPTIONS if head_options is None else head_options
     head: dict = {}
-    best = scorer.score(th)
+    best_scores = scorer.scores(th)
+    judge = _Judge(len(best_scores), folds, min_gain)
+    best = float(best_scores.mean()) if len(best_scores) else 0.0
     trace: list = [("start", "", round(best, 4))]
     for _ in range(sweeps):
         improved = False
@@ -184,11 +211,13 @@ def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
             choice = None
             for value in values:
                 scorer.set_head(**{key: value})
-                s = scorer.score(th)
-                if s > best + min_gain and (choice is None or s > choice[0]):
-                    choice = (s, value)
+                new = scorer.scores(th)
+                if judge.better(new, best_scores) and (choice is None or
+                                                       new.mean() > choice[0].mean()):
+                    choice = (new, value)
             if choice is not None:
-                best, value = choice
+                best_scores, value = choice
+                best = float(best_scores.mean())
                 head[key] = value
                 trace.append((key, f"{value}", round(best, 4)))
                 improved = True
@@ -214,12 +243,14 @@ def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
                 setattr(th, name, opt)
                 if not any(getattr(th, n).enabled for n in candidates):
                     continue
-                s = scorer.score(th)
-                if s > best + min_gain and (choice is None or s > choice[0]):
-                    choice = (s, opt)
+                new = scorer.scores(th)
+                if judge.better(new, best_scores) and (choice is None or
+                                                       new.mean() > choice[0].mean()):
+                    choice = (new, opt)
             setattr(th, name, band)
             if choice is not None:
-                best, opt = choice
+                best_scores, opt = choice
+                best = float(best_scores.mean())
                 setattr(th, name, opt)
                 change = ("on" if opt.enabled and not band.enabled else
                           "off" if not opt.enabled else f"{opt.low:.0f}-{opt.high:.0f}")

@@ -12,6 +12,7 @@ import torch
 
 from lanetorch.checkpoint import Thresholds
 from lanetorch.threshold.band import band, union
+from lanetorch.threshold.color import hls_saturation
 from lanetorch.threshold.color_threshold import color_channels, color_mask
 from lanetorch.threshold.edge import edge_response
 from lanetorch.threshold.gradient import gradient_response
@@ -22,7 +23,8 @@ def feature_names(th: Thresholds) -> list[str]:
     """Names of the planes :func:`compute_features` returns, in order."""
     dummy = torch.zeros(1, 3, 1, 1)
     metric = [n for n in ("marking", "edge") if getattr(th, n).enabled]
-    return ["gradient", *color_channels(dummy, th, "hard"), *metric]
+    gate = ["marking_s"] if th.marking.enabled and th.marking_s.enabled else []
+    return ["gradient", *color_channels(dummy, th, "hard"), *metric, *gate]
 
 
 @torch.no_grad()
@@ -41,6 +43,8 @@ def compute_features(rgb: torch.Tensor, th: Thresholds,
         planes.append(marking_response(rgb, marking_windows, th.dark_offset, "hard"))
     if th.edge.enabled:
         planes.append(edge_response(rgb, marking_windows, th.dark_offset, "hard"))
+    if th.marking.enabled and th.marking_s.enabled:
+        planes.append(hls_saturation(rgb, "hard"))
     return torch.cat(planes, dim=1).clamp(0, 255).to(torch.uint8)
 
 
@@ -63,6 +67,11 @@ def soft_binary(features: torch.Tensor, names: list[str], th: Thresholds,
         masks.append(c)
     for name in ("marking", "edge"):
         if getattr(th, name).enabled:
-            masks.append(band(planes[name], bounds[name][0], bounds[name][1], mode,
-                              temperature))
+            m = band(planes[name], bounds[name][0], bounds[name][1], mode, temperature)
+            if name == "marking" and th.marking_s.enabled and "marking_s" in planes:
+                m = m * band(planes["marking_s"], bounds["marking_s"][0],
+                             bounds["marking_s"][1], mode, temperature)
+            masks.append(m)
+    if not masks:      # only a gate is on: nothing passes
+        return torch.zeros_like(planes[names[0]])
     return union(masks, mode)

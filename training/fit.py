@@ -26,7 +26,7 @@ from training.pose import CameraPose
 
 POLISH_TRUST_RAD, POLISH_TRUST_M = 0.1, 0.5
 BAND_RANGES = {"gradient": 255.0, "color": 255.0, "white_l": 255.0, "yellow_h": 180.0,
-               "marking": 255.0, "edge": 255.0}
+               "marking": 255.0, "edge": 255.0, "marking_s": 255.0}
 
 
 @dataclass
@@ -59,7 +59,7 @@ class FitConfig:
     # then hold every candidate's plane (candidate_thresholds)
     select_bands: bool = False
     candidate_bands: tuple[str, ...] = ("gradient", "color", "white_l", "yellow_h", "marking",
-                                        "edge")
+                                        "edge", "marking_s")
     band_gain: float = 0.01        # a band is switched on only if it lowers 1 - F1 this much
     select_window: float = 0.5     # a band switched on searches this share of its range
     # the bird's-eye range of the result: "init" (the starting checkpoint's) or "camera"

@@ -203,7 +203,11 @@ class OpenCVBackend:
         q = np.floor(q, out=q)
         b = getattr(t, name)
         lo, hi = _ceil_f32(b.low), np.float32(np.floor(np.float32(b.high)))
-        return cv2.inRange(q, float(lo), float(hi)) >> 7
+        mask = cv2.inRange(q, float(lo), float(hi)) >> 7
+        if name == "marking" and t.marking_s.enabled:
+            hls = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HLS)
+            mask &= _channel_band(hls, 2, t.marking_s.low, t.marking_s.high) >> 7
+        return mask
 
     def color_mask(self, bgr: np.ndarray) -> np.ndarray:
         """OR of the enabled colour bands on the work window (uint8 0/1)."""

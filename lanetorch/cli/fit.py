@@ -29,6 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --render: generator conditions, e.g. shadow:0.5,worn; several "
                    "sets separated by ';' split the frames between them (one drive each; "
                    "'clear' is none)")
+    p.add_argument("--drives", type=types.FIT_FRAMES, default=None, metavar="N",
+                   help="with --render: split the frames between N drives (seeds SEED, "
+                   "SEED+1, ...; each its own random road and world), the condition sets "
+                   "taken in turn (default: one drive per condition set)")
     p.add_argument("--init", default=None, metavar="PRESET|FILE",
                    help="starting checkpoint: a preset name or a file (default: the hand-set "
                    "start that fits the data: the --render scenario's or the synthetic "
@@ -193,9 +197,14 @@ def run(args: argparse.Namespace) -> int:
             data = f"synthetic {args.render} seed {args.seed} ({args.conditions or 'clear'})"
             sets = (args.conditions or "").split(";")
             n = args.frames or 64
+            drives = args.drives or len(sets)
+            if drives < 1 or drives > n:
+                raise InputError(f"--drives {drives}: expected 1 to --frames ({n})")
+            data += f", {drives} drives"
             frames = []
-            for k, cond in enumerate(sets):
-                count = n // len(sets) + (1 if k < n % len(sets) else 0)
+            for k in range(drives):
+                count = n // drives + (1 if k < n % drives else 0)
+                cond = sets[k % len(sets)]
                 cond = None if cond.strip() in ("", "clear") else cond
                 frames += render_frames(args.render, count, args.seed + k, features_for, cond)
         else:
@@ -281,6 +290,31 @@ def _fit(args, init, frames, data, cfg):
                              args.lane_width_m)
         result = fit(init, frames, threshold_stage(cfg, args.threshold_fit))
         result.before = before
+    elif args.render and cfg.fit_geometry and cfg.fit_thresholds and \
+            _world(args.render) == "varied":
+        # the varied world mounts the camera a little differently in every drive (pitch
+        # +-1 deg, height +-8 cm): one pose cannot fit many drives (the compromise came out
+        # a degree off), so the scenario's camera is fitted on the plain world, whose
+        # drives share it, and the thresholds on the varied drives with that camera
+        from synthetic_data import SCENARIOS
+        from training.dataset import render_frames
+
+        plain = SCENARIOS[args.render].replace(world="plain")
+        geo_frames = []
+        for k in range(4):
+            geo_frames += render_frames(plain, 6, args.seed + k, init)
+        stage = fit(init, geo_frames, dataclasses.replace(
+            cfg, fit_thresholds=False, w_mask=0.0, select_bands=False, tune_detection=False),
+            progress=False)
+        print(f"camera fitted on {len(geo_frames)} plain-world frames: "
+              f"{_camera_text(stage.checkpoint.camera)}")
+        geometry = stage.checkpoint
+        init = dataclasses.replace(init, src_points=geometry.src_points,
+                                   dst_points=geometry.dst_points,
+                                   image_to_bev=geometry.image_to_bev,
+                                   bev_size=geometry.bev_size, camera=geometry.camera)
+        result = fit(init, frames, dataclasses.replace(cfg, fit_geometry=False))
+        result.before = stage.before
     else:
         if args.threshold_fit == "detection":
             # the pose still descends; the bands stay where they start until the last stage
@@ -288,3 +322,17 @@ def _fit(args, init, frames, data, cfg):
                                       lr_threshold=0.0)
         result = fit(init, frames, cfg)
     return result
+
+
+def _world(scenario: str) -> str:
+    from synthetic_data import SCENARIOS
+
+    return getattr(SCENARIOS[scenario], "world", "plain")
+
+
+def _camera_text(camera: dict) -> str:
+    import math
+
+    return (f"pitch {math.degrees(camera['pitch']):.2f} deg, yaw "
+            f"{math.degrees(camera['yaw']):.2f} deg, roll {math.degrees(camera['roll']):.2f} "
+            f"deg, height {camera['height_m']:.3f} m")

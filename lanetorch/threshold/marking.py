@@ -222,9 +222,18 @@ class MarkingThreshold(torch.nn.Module):
         self.high = torch.nn.Parameter(torch.tensor(float(th.marking.high)))
         self.groups = checkpoint_windows(ckpt)
         self.dark_offset, self.temperature = th.dark_offset, th.temperature
+        # the saturation gate (Thresholds.marking_s): None when off
+        self.s_band = (torch.nn.Parameter(torch.tensor([float(th.marking_s.low),
+                                                        float(th.marking_s.high)]))
+                       if th.marking_s.enabled else None)
 
     def forward(self, rgb: torch.Tensor, mode: str = "hard") -> torch.Tensor:
         from lanetorch.threshold.band import band
+        from lanetorch.threshold.color import hls_saturation
 
         q = marking_response(rgb, self.groups, self.dark_offset, mode)
-        return band(q, self.low, self.high, mode, self.temperature)
+        out = band(q, self.low, self.high, mode, self.temperature)
+        if self.s_band is not None:
+            out = out * band(hls_saturation(rgb, mode), self.s_band[0], self.s_band[1], mode,
+                             self.temperature)
+        return out
