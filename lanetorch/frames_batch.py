@@ -403,7 +403,7 @@ def process_sequence(det, images: list[tuple[Path, str]], out: Path, opts: Frame
         return BagResult(label, str(out), "skipped", done.get("frames", 0),
                          done.get("detected", 0), done.get("seconds", 0.0),
                          outputs=outputs), []
-    failures: list[BagResult] = []
+    left_out: list[BagResult] = []
     cleaned: set[Path] = set()
     fps = opts.fps or 10.0
     frames = detected = 0
@@ -417,7 +417,7 @@ def process_sequence(det, images: list[tuple[Path, str]], out: Path, opts: Frame
                     _say(f"warning: {note}")
                 det.check_frame(bgr, str(path))
             except InputError as exc:
-                failures.append(_failed_result(str(path), str(out), str(exc), t0))
+                left_out.append(_failed_result(str(path), str(out), str(exc), t0))
                 _say(f"[failed] {exc}")
                 continue
             yield Frame(bgr, str(path), name)
@@ -454,15 +454,15 @@ def process_sequence(det, images: list[tuple[Path, str]], out: Path, opts: Frame
             if frames == 0:
                 raise InputError(f"{label}: no frame could be read")
     except Exception as exc:
-        return _failed_result(label, str(out), describe_error(exc), start), failures
+        return _failed_result(label, str(out), describe_error(exc), start), left_out
     seconds = time.perf_counter() - start
-    if not failures:
+    if not left_out:
         with contextlib.suppress(OSError):
             atomic_write_text(out / DONE_MARKER, json.dumps(
                 {"sequence": signature, "key": key, "frames": frames, "detected": detected,
                  "seconds": seconds, "outputs": outputs}) + "\n")
-    status = "partial" if failures else "ok"
-    error = f"{label}: {len(failures)} frames left out" if failures else None
+    status = "partial" if left_out else "ok"
+    error = f"{label}: {len(left_out)} frames left out" if left_out else None
     return BagResult(label, str(out), status, frames, detected, seconds, error=error,
-                     outputs=outputs), failures
+                     outputs=outputs), left_out
 

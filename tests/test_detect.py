@@ -104,3 +104,20 @@ def test_bad_checkpoint_is_named(tmp_path, capsys):
     png = shared_path("mp1", "frames", "test.png")
     assert main(["detect", str(png), "--checkpoint", str(ck), "--out", str(tmp_path)]) == 2
     assert "c.json" in capsys.readouterr().err
+
+
+def test_sequence_with_frames_without_lanes_reports_them(tmp_path, capsys):
+    # a regression: the sequence path's list of unreadable frames shadowed the failure log
+    png = shared_path("mp1", "frames", "test.png")
+    folder = tmp_path / "drive"
+    folder.mkdir()
+    good = cv2.imread(str(png))
+    # after the last good fit is held for 5 frames, the lanes are lost
+    for i, img in enumerate([good] + [np.zeros_like(good)] * 7):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), img)
+    assert main(["detect", str(folder), "--sequence", "--preset", "gem", "--out",
+                 str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "unable to detect lanes" in err
+    records = (tmp_path / "o" / "lanes.jsonl").read_text().splitlines()
+    assert len(records) == 8
