@@ -1,23 +1,25 @@
-"""Scores on the real labelled frames: ``lanetorch detect`` then ``lanetorch eval`` on the
-CULane drive (60 frames) and the TuSimple frames (6), for each checkpoint.
+"""The real-frame table: every shipped checkpoint on the real frames in ``../shared/data``,
+and the real-label fits scored on frames they were not fitted on.
 
-    .venv/bin/python benchmarks/bench_eval.py [--out DIR] [--backend opencv] [--json OUT]
+    .venv/bin/python benchmarks/bench_eval.py [--out DIR] [--json OUT] [--pictures DIR]
 
-Checkpoints tried:
+Runs ``lanetorch detect`` / ``lanetorch eval`` / ``lanetorch fit`` exactly as a user would:
 
-* the shipped presets ``highway`` (KITTI camera) and ``gem`` (simulator camera) with
-  ``--resize``: other cameras, so their bird's-eye geometry does not fit these frames;
-* ``label-geometry``: the ``highway-handset`` preset (the assignment's thresholds) with its
-  four perspective points moved onto
-  the median ego lanes of labelled frames (at a row near the bottom and at the highest
-  row, down to 55 % of the height, where half the frames still have both ego lanes),
-  the ROI set to the road rows and the lane width set to 3.5 m. On CULane the points come
-  from frames 0-29 and the scores from frames 30-59 only; on TuSimple the 6 frames are
-  both (in-sample). Thresholds, lane bases (the highest histogram peak of each half) and
-  everything else stay the assignment's;
-* ``checkpoints/culane.json`` (the fitter's) when it exists, scored on CULane frames 30-59.
+* **KITTI road** (48 ``um`` frames, ego-lane masks): ``highway`` (fitted on synthetic
+  frames only), ``highway-handset`` (the start, unfitted) and ``kitti`` (fitted on all 48
+  real frames: in-sample); then the ``kitti`` recipe fitted on frames 0-23 and scored on
+  24-47, and the other way round. Scores: the ego-lane area's pixel F-measure, precision,
+  recall and IoU, in the image and in the benchmark's bird's-eye grid, counts summed
+  over the frames (``lanetorch/evaluation/kitti_road.py``).
+* **The assignment's bags** (``mp1/bag_frames``): ``0011`` and ``0056`` (KITTI urban
+  drives, 24 frames) with ``highway`` and ``kitti``, the snowfall ``0484`` (11 frames) with
+  ``snow`` and ``snow-fitted``: frames with lanes. There are no labels: ``--pictures``
+  writes contact sheets to look at (``bag_frames.jpg``, ``snow_frames.jpg``).
+* **TuSimple** (6 frames): the recipe for a new camera fitted on 3 frames, scored on the
+  other 3, both ways round (ego-lane accuracy).
+* **CULane** (one drive, 60 frames): ``culane`` (fitted on frames 0-29) on frames 30-59.
 
-Needs ``../shared/data`` (skips the sets that are absent).
+Needs ``../shared/data``; each set that is absent is skipped with a line saying so.
 """
 
 from __future__ import annotations
@@ -36,149 +38,223 @@ REPO = HERE.parent
 sys.path.insert(0, str(REPO))
 
 DATA = REPO.parent / "shared" / "data"
-SETS = {
-    "culane": (DATA / "culane" / "06030819_0755", "culane"),
-    "tusimple": (DATA / "tusimple_lanenet", "tusimple-masks"),
-}
-LANE_WIDTH_M = 3.5
+KITTI = DATA / "kitti_road"
+BAGS = DATA / "mp1" / "bag_frames"
+TUSIMPLE = DATA / "tusimple_lanenet"
+CULANE = DATA / "culane" / "06030819_0755"
+BANDS = "gradient,marking,edge,marking_s"
+# a new camera from a few labelled frames: its geometry from the labels, the bands of the
+# synthetic-only preset refined by the lanes they find (docs/fitting.md)
+NEW_CAMERA = ["--init", "highway", "--bands", BANDS, "--threshold-fit", "detection"]
+# the KITTI camera is the highway preset's: the bands only
+KITTI_RECIPE = NEW_CAMERA + ["--thresholds-only"]
 
 
-def label_geometry_checkpoint(frames, image_size, name: str, out: Path) -> Path:
-    """The highway preset with its perspective points on the median labelled ego lanes."""
-    from lanetorch.checkpoint import from_json, load_preset
-    from lanetorch.evaluation.tusimple import sample_lane
+def run(args: list[str]) -> None:
+    from lanetorch.cli import main
 
-    w, h = image_size
-    ego = [(f.lanes[f.ego_left], f.lanes[f.ego_right]) for f in frames
-           if f.ego_left is not None and f.ego_right is not None]
-    # the far row: the highest row (at most 55 % of the height) where half of the frames
-    # still have both ego lanes labelled, so the bird's-eye view reaches far
-    candidates = np.round(h * np.arange(0.55, 0.9, 0.01))
-    far = next((y for y in candidates
-                if sum((sample_lane(lf, [y])[0] >= 0) and (sample_lane(rt, [y])[0] >= 0)
-                       for lf, rt in ego) >= len(ego) / 2), None)
-    if far is None:
-        raise SystemExit(f"{name}: too few frames with both ego lanes labelled")
-    rows = np.array([np.round(h * 0.98), far])  # near and far rows of the trapezoid
-    lefts, rights = [], []
-    for lf, rt in ego:
-        left, right = sample_lane(lf, rows), sample_lane(rt, rows)
-        if (left >= 0).all() and (right >= 0).all():
-            lefts.append(left)
-            rights.append(right)
-    left, right = np.median(lefts, axis=0), np.median(rights, axis=0)
-    src = np.array([[left[0], rows[0]], [right[0], rows[0]], [right[1], rows[1]],
-                    [left[1], rows[1]]])
-    # the hand-set preset: the assignment's thresholds, not those fitted to synthetic frames
-    d = load_preset("highway-handset").to_json()
-    dst = np.asarray(d["dst_points"], dtype=np.float32)
-    top = max(0.0, rows[1] - 0.02 * h)
-    d.update(name=name, image_size=[w, h], src_points=src.tolist(), camera=None,
-             image_to_bev=cv2.getPerspectiveTransform(np.float32(src), dst).tolist(),
-             roi=[[0, h - 1], [w - 1, h - 1], [w - 1, top], [0, top]],
-             metres_per_pixel=[LANE_WIDTH_M / float(dst[1, 0] - dst[0, 0]),
-                               d["metres_per_pixel"][1]],
-             notes="perspective points on the median labelled ego lanes (bench_eval.py)")
-    # the assignment's lane bases, the highest histogram peak of each half: on CULane
-    # the colour band fills half the bird's-eye view, and the nearest-peak rule for dashed
-    # ego lanes (base_peak_share 0.1) then starts both searches in the middle
-    d["line_fit"]["base_peak_share"] = 1.0
-    d["line_fit"]["couple_windows"] = False  # and the assignment's windows
-    path = out / f"{name}.json"
-    from_json(d, name).save(path)
-    return path
+    rc = main(args)
+    if rc != 0:
+        raise SystemExit(f"`lanetorch {' '.join(args)}` failed ({rc})")
 
 
-def subset_folder(frames, folder: Path) -> Path:
-    """A folder of links to the frames' images (detect takes folders)."""
+def links(images: list[Path], folder: Path) -> Path:
+    """A folder of links to the images (detect takes folders)."""
     folder.mkdir(parents=True, exist_ok=True)
-    for f in frames:
-        link = folder / f.image_path.name
+    for p in images:
+        link = folder / p.name
         if not link.exists():
-            link.symlink_to(f.image_path.resolve())
+            link.symlink_to(p.resolve())
     return folder
 
 
-def detect_and_eval(images: Path, labels: Path, fmt: str, ckpt_args: list[str],
-                    pred_size: str | None, out: Path, backend: str) -> dict:
-    from lanetorch.cli import main
+def detect(images: Path, ckpt_args: list[str], out: Path) -> Path:
+    run(["detect", *ckpt_args, "--out", str(out), str(images)])
+    return out / "lanes.jsonl"
 
-    rc = main(["detect", *ckpt_args, "--backend", backend, "--out", str(out), str(images)])
-    if rc != 0:
-        raise SystemExit(f"detect failed ({rc}) for {ckpt_args}")
-    args = ["eval", "--pred", str(out / "lanes.jsonl"), "--labels", str(labels), "--format",
-            fmt, "--out", str(out / "eval"), "--only-predicted", "--worst", "4",
-            "--tile-width", "400"]
-    if pred_size:
-        args += ["--pred-size", pred_size]
-    if main(args) != 0:
-        raise SystemExit(f"eval failed for {ckpt_args}")
-    return json.loads((out / "eval" / "eval_summary.json").read_text())
+
+def evaluate(pred: Path, labels: Path, fmt: str, out: Path) -> dict:
+    run(["eval", "--pred", str(pred), "--labels", str(labels), "--format", fmt, "--out",
+         str(out), "--only-predicted", "--worst", "4", "--tile-width", "400"])
+    return json.loads((out / "eval_summary.json").read_text())
+
+
+def lanes_found(pred: Path) -> tuple[int, int]:
+    records = [json.loads(line) for line in pred.read_text().splitlines() if line.strip()]
+    return sum(bool(r.get("detected")) for r in records), len(records)
+
+
+def kitti_rows(out: Path) -> list[dict]:
+    from lanetorch.io.labels import read_labels
+
+    frames = read_labels(KITTI, "kitti-road")
+    images = [f.image_path for f in frames]
+    halves = {"0-23": images[:24], "24-47": images[24:]}
+    rows = []
+    for name in ("highway", "highway-handset", "kitti"):
+        pred = detect(links(images, out / "kitti_all"), ["--preset", name],
+                      out / f"kitti_{name}")
+        s = evaluate(pred, KITTI, "kitti-road", out / f"kitti_{name}" / "eval")
+        scope = "in-sample (fitted on all 48)" if name == "kitti" else \
+            ("synthetic frames only" if name == "highway" else "unfitted start")
+        rows.append({"set": "KITTI road", "checkpoint": name, "scope": scope,
+                     "kitti": s["kitti_road"]})
+    counts = None
+    for fit_on, score_on in (("0-23", "24-47"), ("24-47", "0-23")):
+        skip = 0 if fit_on == "0-23" else 24
+        ck = out / f"kitti_fit_{fit_on}.json"
+        run(["fit", "--data", str(KITTI), "--format", "kitti-road", "--skip", str(skip),
+             "--frames", "24", *KITTI_RECIPE, "--out", str(ck)])
+        pred = detect(links(halves[score_on], out / f"kitti_{score_on}"),
+                      ["--checkpoint", str(ck)], out / f"kitti_cross_{score_on}")
+        s = evaluate(pred, KITTI, "kitti-road", out / f"kitti_cross_{score_on}" / "eval")
+        rows.append({"set": "KITTI road", "checkpoint": f"kitti recipe, fitted on {fit_on}",
+                     "scope": f"frames {score_on} (not fitted)", "kitti": s["kitti_road"]})
+        k = s["kitti_road"]["image"]
+        counts = [a + b for a, b in zip(counts or [0, 0, 0], (k["tp"], k["fp"], k["fn"]),
+                                        strict=True)]
+    tp, fp, fn = counts
+    p, r = tp / max(tp + fp, 1), tp / max(tp + fn, 1)
+    rows.append({"set": "KITTI road", "checkpoint": "kitti recipe, both ways round",
+                 "scope": "each frame scored by the fit that did not see it",
+                 "kitti": {"frames": 48, "image": {"precision": round(p, 4),
+                                                   "recall": round(r, 4),
+                                                   "f": round(2 * p * r / max(p + r, 1e-9), 4),
+                                                   "iou": round(tp / max(tp + fp + fn, 1), 4)},
+                           "frames_with_lanes": sum(x["kitti"]["frames_with_lanes"]
+                                                    for x in rows[-2:])}})
+    return rows
+
+
+def contact_sheet(annotated: list[Path], path: Path, columns: int = 4,
+                  width: int = 480) -> None:
+    tiles = []
+    for p in annotated:
+        img = cv2.imread(str(p))
+        img = cv2.resize(img, (width, int(img.shape[0] * width / img.shape[1])))
+        cv2.putText(img, p.stem, (8, img.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                    (0, 255, 255), 2, cv2.LINE_AA)
+        tiles.append(img)
+    h = max(t.shape[0] for t in tiles)
+    tiles = [cv2.copyMakeBorder(t, 0, h - t.shape[0], 0, 0, cv2.BORDER_CONSTANT) for t in tiles]
+    while len(tiles) % columns:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, 80])
+
+
+def bag_rows(out: Path, pictures: Path | None) -> list[dict]:
+    rows = []
+    kitti_bags = sorted(BAGS.glob("00[15]*_*.png"),
+                        key=lambda p: (p.stem.split("_")[0], int(p.stem.split("_")[1])))
+    snow = sorted(BAGS.glob("0484_*.png"), key=lambda p: int(p.stem.split("_")[1]))
+    for name, images, presets in (("bags 0011/0056", kitti_bags, ("highway", "kitti")),
+                                  ("snowfall bag 0484", snow, ("snow", "snow-fitted"))):
+        for preset in presets:
+            tag = f"{name.split()[-1].replace('/', '_')}_{preset}"
+            pred = detect(links(images, out / f"bag_{name.split()[-1].replace('/', '_')}"),
+                          ["--preset", preset], out / tag)
+            found, total = lanes_found(pred)
+            rows.append({"set": name, "checkpoint": preset, "found": found, "frames": total})
+            if pictures is not None and preset in ("highway", "snow-fitted"):
+                sheet = "bag_frames.jpg" if preset == "highway" else "snow_frames.jpg"
+                contact_sheet(sorted((out / tag / "annotated").rglob("*.png")),
+                              pictures / sheet)
+    return rows
+
+
+def tusimple_rows(out: Path) -> list[dict]:
+    from lanetorch.io.labels import read_labels
+
+    frames = read_labels(TUSIMPLE, "tusimple-masks")
+    images = [f.image_path for f in frames]
+    rows = []
+    for skip, score in ((0, images[3:]), (3, images[:3])):
+        ck = out / f"tusimple_fit_{skip}.json"
+        run(["fit", "--data", str(TUSIMPLE), "--format", "tusimple-masks", "--skip",
+             str(skip), "--frames", "3", *NEW_CAMERA, "--out", str(ck)])
+        held = links(score, out / f"tusimple_held_{skip}")
+        s = evaluate(detect(held, ["--checkpoint", str(ck)], out / f"tusimple_det_{skip}"),
+                     TUSIMPLE, "tusimple-masks", out / f"tusimple_det_{skip}" / "eval")
+        fitted = "0-2" if skip == 0 else "3-5"
+        rows.append({"set": "TuSimple", "checkpoint": f"new-camera recipe, fitted on {fitted}",
+                     "scope": f"frames {'3-5' if skip == 0 else '0-2'} (not fitted)",
+                     "summary": s})
+    return rows
+
+
+def culane_rows(out: Path) -> list[dict]:
+    from lanetorch.io.labels import read_labels
+
+    frames = read_labels(CULANE, "culane")
+    held = links([f.image_path for f in frames[30:]], out / "culane_30_59")
+    for f in frames[30:]:   # the labels beside the images, for eval
+        lab = f.image_path.with_name(f.image_path.stem + ".lines.txt")
+        if not (held / lab.name).exists():
+            (held / lab.name).symlink_to(lab.resolve())
+    rows = []
+    for preset in ("culane",):
+        s = evaluate(detect(held, ["--preset", preset], out / f"culane_{preset}"), held,
+                     "culane", out / f"culane_{preset}" / "eval")
+        rows.append({"set": "CULane", "checkpoint": f"{preset} (fitted on frames 0-29)",
+                     "scope": "frames 30-59 (not fitted)", "summary": s})
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| real frames | checkpoint | scored on | lanes found | score |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        if "kitti" in r:
+            k = r["kitti"]
+            im, bev = k["image"], k.get("bev")
+            score = (f"ego-lane F **{im['f']:.3f}** (P {im['precision']:.3f}, R "
+                     f"{im['recall']:.3f}, IoU {im['iou']:.3f})")
+            if bev:
+                score += f"; bird's-eye F {bev['f']:.3f}"
+            found = f"{k['frames_with_lanes']} of {k['frames']}"
+        elif "summary" in r:
+            s = r["summary"]
+            te, ce = s["tusimple"]["ego"], s["culane"]["ego"]
+            score = (f"ego accuracy **{te['accuracy'] or 0:.3f}** (FP {te['fp'] or 0:.3f}); "
+                     f"CULane ego F1 **{ce['f1']:.3f}**")
+            found = f"{s['frames_with_lanes_predicted']} of {s['frames']}"
+            r = dict(r, scope=r["scope"])
+        else:
+            score, found = "no labels: see the picture", f"{r['found']} of {r['frames']}"
+            r = dict(r, scope="all")
+        lines.append(f"| {r['set']} | `{r['checkpoint']}` | {r['scope']} | {found} | "
+                     f"{score} |")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", help="keep the detections and evaluations here")
-    p.add_argument("--backend", default="opencv", choices=["opencv", "torch"])
+    p.add_argument("--out", help="keep the detections, fits and evaluations here")
     p.add_argument("--json", help="also write the figures here")
+    p.add_argument("--pictures", help="write the bag frames' contact sheets to this folder "
+                   "(docs/images for the README's)")
     a = p.parse_args(argv)
 
     import torch
     torch.set_num_threads(2)
-
-    from lanetorch.io.labels import read_labels
-
     tmp = tempfile.TemporaryDirectory(prefix="bench_eval_")
     out = Path(a.out) if a.out else Path(tmp.name)
     out.mkdir(parents=True, exist_ok=True)
-    results = []
-    for set_name, (root, fmt) in SETS.items():
+    rows = []
+    for name, root, make in (("KITTI road", KITTI, kitti_rows),
+                             ("bag frames", BAGS, None),
+                             ("TuSimple", TUSIMPLE, tusimple_rows),
+                             ("CULane", CULANE, culane_rows)):
         if not root.exists():
-            print(f"{set_name}: {root} absent, skipped")
+            print(f"{name}: {root} absent, skipped")
             continue
-        frames = read_labels(root, fmt)
-        size = frames[0].image_size
-        all_images = root if fmt == "culane" else root / "image"
-        runs = []
-        for preset in ("highway", "gem"):
-            # detect --resize writes points in the input's pixels: no --pred-size
-            runs.append((f"preset {preset} (--resize)", all_images, ["--preset", preset,
-                                                                     "--resize"],
-                         None, f"all {len(frames)}"))
-        if set_name == "culane":
-            fit, held = frames[:30], frames[30:]
-            ck = label_geometry_checkpoint(fit, size, "culane-label-geometry", out)
-            held_dir = subset_folder(held, out / "culane_frames_30_59")
-            runs.append(("label geometry (frames 0-29)", held_dir, ["--checkpoint", str(ck)],
-                         None, "30-59"))
-            fitted = REPO / "checkpoints" / "culane.json"
-            if fitted.is_file():
-                runs.append(("checkpoints/culane.json", held_dir, ["--checkpoint",
-                                                                   str(fitted)],
-                             None, "30-59"))
-        else:
-            ck = label_geometry_checkpoint(frames, size, "tusimple-label-geometry", out)
-            runs.append(("label geometry (same 6 frames)", all_images,
-                         ["--checkpoint", str(ck)], None, f"all {len(frames)} (in-sample)"))
-        for i, (name, images, ckpt_args, pred_size, scored) in enumerate(runs):
-            s = detect_and_eval(images, root, fmt, ckpt_args, pred_size,
-                                out / f"{set_name}_{i}", a.backend)
-            results.append({"set": set_name, "checkpoint": name, "frames": scored,
-                            "summary": s, "dir": str(out / f"{set_name}_{i}")})
-
-    print(f"\n{'set':9s} {'checkpoint':32s} {'frames':18s} {'TuS acc ego/all':>16s} "
-          f"{'FP ego':>7s} {'FN ego':>7s} {'CULane F1 ego/all':>18s} {'ego dx px':>9s}")
-    for r in results:
-        s = r["summary"]
-        te, ta = s["tusimple"]["ego"], s["tusimple"]["all"]
-        ce, ca = s["culane"]["ego"], s["culane"]["all"]
-        dx = s["ego_x_error_px"]["median"]
-        print(f"{r['set']:9s} {r['checkpoint']:32s} {r['frames']:18s} "
-              f"{te['accuracy'] or 0:7.3f}/{ta['accuracy'] or 0:.3f} {te['fp'] or 0:7.3f} "
-              f"{te['fn'] or 0:7.3f} {ce['f1']:9.3f}/{ca['f1']:.3f} "
-              f"{'-' if dx is None else f'{dx:.0f}':>9s}")
+        rows += bag_rows(out, Path(a.pictures) if a.pictures else None) if make is None \
+            else make(out)
+    print("\n" + table(rows))
     if a.json:
-        Path(a.json).write_text(json.dumps(results, indent=2) + "\n")
+        Path(a.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lanetorch.checkpoint import Band, Checkpoint, Denoise, Morphology
+from lanetorch.checkpoint import Band, Checkpoint, Denoise, LineFitParams, Morphology
 from lanetorch.evaluation.evaluate import score_frame
 from lanetorch.io.labels import LabelledFrame
 from lanetorch.pipeline import LaneDetector
@@ -147,8 +147,10 @@ def snow_checkpoint(base: Checkpoint, mode: str = "paint") -> Checkpoint:
     """Derive a snow checkpoint from ``base`` (same camera and bird's-eye geometry).
 
     Both modes: a 5x5 median first (snowflakes are salt noise; see the noise study), the
-    HLS S band and the gradient off (slush texture and rut edges dominate the gradient),
-    a 3 px opening and small-blob removal on the binary.
+    HLS S band, the gradient and the marking and edge filters off (slush texture and rut
+    edges dominate them), a 3 px opening and small-blob removal on the binary, and the
+    assignment's strict head (lane bases at the nearest significant peak, coupled
+    windows; no lane inferred, no pitch error excused).
 
     * ``"paint"``: an HLS L band on the faint paint that still shows through the slush.
       Reports the painted lines, or nothing.
@@ -163,10 +165,15 @@ def snow_checkpoint(base: Checkpoint, mode: str = "paint") -> Checkpoint:
     ckpt.name = "snow" if mode == "paint" else "snow-ruts"
     ckpt.denoise = Denoise(kind="median", kernel_size=5, sigma=1.0)
     th = ckpt.thresholds
-    th.color = Band(th.color.low, th.color.high, enabled=False)
-    th.gradient = Band(th.gradient.low, th.gradient.high, enabled=False)
+    for name in ("color", "gradient", "marking", "edge", "marking_s"):
+        band = getattr(th, name)
+        setattr(th, name, Band(band.low, band.high, enabled=False))
     th.white_l = Band(*(PAINT_L_BAND if mode == "paint" else RUT_L_BAND), enabled=True)
     ckpt.morphology = Morphology(open_kernel_px=3, min_blob_px=MIN_BLOB_PX)
+    # the assignment's head with the nearest-peak bases and coupled windows, strict: in
+    # slush a lane is the paint seen, never one put at a lane width beside a rut, nor a
+    # pair of snow banks a pitch error could excuse
+    ckpt.line_fit = LineFitParams(base_peak_share=0.1, couple_windows=True)
     if mode == "ruts":
         ckpt.line_fit.lane_width_m = WHEEL_TRACK_SPACING_M
     ckpt.notes = (f"derived from '{base.name}' by lanetorch.conditioning.snow_study."
