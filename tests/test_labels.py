@@ -136,3 +136,23 @@ def test_real_tusimple_masks_follow_the_binary_mask():
             near = np.maximum.reduce([binary[y, np.clip(x + d, 0, binary.shape[1] - 1)]
                                       for d in (-2, -1, 0, 1, 2)])
             assert (near > 0).mean() > 0.95
+
+
+def test_kitti_borders_start_above_the_annotations_slanted_lower_edge():
+    # an ego lane between x = 400 + 0.8 (374 - y) and x = 900 - 0.8 (374 - y), whose
+    # annotation's lower edge cuts the lowest 8 rows at a slant (as in 35 of the 48 shared
+    # KITTI frames): those rows are narrow runs at the right, not the lane's width
+    from lanetorch.io.labels import kitti_ego_borders
+
+    h, w = 375, 1242
+    ego = np.zeros((h, w), bool)
+    for y in range(150, h):
+        x0, x1 = 400 + 0.8 * (374 - y), 900 - 0.8 * (374 - y)
+        if y > 366:                       # the cut: only the part right of a slanted edge
+            x0 = x1 - 40 * (374 - y + 1)
+        ego[y, int(round(x0)):int(round(x1)) + 1] = True
+    left, right = kitti_ego_borders(ego)
+    expected_left = 400 + 0.8 * (374 - left[:, 1]) - 0.5
+    assert np.abs(left[:, 0] - expected_left).max() < 1.5
+    expected_right = 900 - 0.8 * (374 - right[:, 1]) + 0.5
+    assert np.abs(right[:, 0] - expected_right).max() < 1.5

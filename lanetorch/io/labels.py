@@ -280,6 +280,8 @@ KITTI_EGO_RGB = (255, 0, 255)
 KITTI_NOT_RGB = (255, 0, 0)
 # a traced border needs this many rows to be a lane (the far tip of the area is a few px)
 KITTI_MIN_BORDER_ROWS = 3
+# the annotation's lower edge cuts the area's lowest rows at a slant over up to this many rows
+KITTI_CUT_ROWS = 30
 
 
 def kitti_area_masks(mask_png: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -297,14 +299,27 @@ def kitti_area_masks(mask_png: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return ego, valid
 
 
+def _widest_run(cols: np.ndarray) -> tuple[int, int]:
+    """First and last column of the widest run of sorted columns (a gap of more than 2 px
+    starts a new run)."""
+    cuts = np.flatnonzero(np.diff(cols) > 2)
+    starts = np.r_[cols[0], cols[cuts + 1]]
+    ends = np.r_[cols[cuts], cols[-1]]
+    k = int(np.argmax(ends - starts))
+    return int(starts[k]), int(ends[k])
+
+
 def kitti_ego_borders(ego: np.ndarray, row_step_px: int = MASK_ROW_STEP_PX
                       ) -> list[np.ndarray]:
     """The ego-lane area's left and right borders as bottom-up polylines (N, 2).
 
-    On every ``row_step_px``-th row (from the area's lowest row up, and on its top row)
-    the border is the first and last ego pixel of the row's widest run, so a car or a
-    sign inside the area does not split it. Rows where the area touches the image's side
-    are left out: there the border is the frame's edge, not the lane's. Returns [] or
+    On every ``row_step_px``-th row (from the area's lowest full row up, and on its top
+    row) the border is the first and last ego pixel of the row's widest run, so a car or a
+    sign inside the area does not split it. The area's lowest rows are often cut by the
+    annotation's lower edge, at a slant: a row narrower than 98 % of the widest
+    row within :data:`KITTI_CUT_ROWS` above it is such a cut, not the lane's width, and
+    the borders start above the cut. Rows where the area touches the image's side are
+    left out: there the border is the frame's edge, not the lane's. Returns [] or
     [left, right].
     """
     h, w = ego.shape
@@ -312,21 +327,25 @@ def kitti_ego_borders(ego: np.ndarray, row_step_px: int = MASK_ROW_STEP_PX
     rows_with = np.flatnonzero(ego.sum(axis=1) >= 2)
     if len(rows_with) == 0:
         return []
-    # every row_step_px-th row from the area's lowest row up, and its top row
+    runs = {int(y): _widest_run(np.flatnonzero(ego[y])) for y in rows_with}
+    width = np.full(h, -1)
+    for y, (x0, x1) in runs.items():
+        width[y] = x1 - x0
+    # the lowest row that is not cut: as wide as the area a little above it
     bottom, top = int(rows_with[-1]), int(rows_with[0])
+    while bottom > top:
+        above = width[max(top, bottom - KITTI_CUT_ROWS):bottom]
+        if width[bottom] >= 0.98 * above.max(initial=0):
+            break
+        bottom -= 1
+    # every row_step_px-th row from there up, and the top row
     rows = list(range(bottom, top - 1, -row_step_px))
     if rows[-1] != top:
         rows.append(top)
     for y in rows:
-        cols = np.flatnonzero(ego[y])
-        if len(cols) < 2:
+        if y not in runs:
             continue
-        # split into runs; a gap of more than 2 px starts a new run
-        cuts = np.flatnonzero(np.diff(cols) > 2)
-        starts = np.r_[cols[0], cols[cuts + 1]]
-        ends = np.r_[cols[cuts], cols[-1]]
-        k = int(np.argmax(ends - starts))
-        x0, x1 = int(starts[k]), int(ends[k])
+        x0, x1 = runs[y]
         if x0 > 0:
             left.append((x0 - 0.5, float(y)))
         if x1 < w - 1:
