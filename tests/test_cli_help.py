@@ -14,7 +14,7 @@ import pytest
 from conftest import REPO, shared_path
 
 import lanetorch
-from lanetorch.cli import COMMANDS, HelpFormatter, build_parser, main
+from lanetorch.cli import COMMANDS, HelpFormatter, build_parser, command_module, main
 from lanetorch.presets import preset_names
 
 HEAVY = ("torch", "numpy", "cv2", "kornia", "rosbags", "rospy")
@@ -54,7 +54,7 @@ def test_every_option_has_help_and_shows_its_default(command):
         if action.option_strings and action.default not in (None, False, "") \
                 and action.nargs != 0:
             assert "default" in shown.lower(), (command, action.dest, shown)
-    assert COMMANDS[command] == importlib.import_module(f"lanetorch.cli.{command}").HELP
+    assert COMMANDS[command] == importlib.import_module(command_module(command)).HELP
     assert "More: " in text
 
 

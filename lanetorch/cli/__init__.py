@@ -38,6 +38,8 @@ COMMANDS = {
                "Gaussian and median filters by PSNR/SSIM, write tables and a figure",
     "calibrate": "calibrate a camera from chessboard photos (OpenCV); writes camera_matrix, "
                  "dist_coeffs, image_size and the RMS reprojection error as JSON",
+    "calibrate-road": ("fit a new camera's pose, focal length and thresholds from its own "
+                       "unlabelled video, bag or frames (no labels, no hand-set points)"),
 }
 
 # where each sub-command is explained (paths in the repository)
@@ -52,7 +54,13 @@ DOCS = {
     "play": "docs/ros.md",
     "filters": "docs/conditioning.md",
     "calibrate": "docs/conditioning.md",
+    "calibrate-road": "docs/calibrate-road.md",
 }
+
+def command_module(name: str) -> str:
+    """The module of sub-command ``name`` (``calibrate-road`` -> ``lanetorch.cli.calibrate_road``)."""
+    return f"lanetorch.cli.{name.replace('-', '_')}"
+
 
 EPILOG = ("Run 'lanetorch COMMAND --help' for the options of a command. Start with README.md; "
           "each command's page is named at the end of its --help.")
@@ -93,7 +101,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         if name != only:
             sub.add_parser(name, help=summary)
             continue
-        module = importlib.import_module(f"lanetorch.cli.{name}")
+        module = importlib.import_module(command_module(name))
         p = sub.add_parser(name, help=summary, description=module.HELP[0].upper() +
                            module.HELP[1:] + ".", epilog=f"More: {DOCS[name]}.",
                            formatter_class=HelpFormatter)

@@ -1,0 +1,115 @@
+"""The frames a calibration reads: up to N, spread evenly over videos, bags, image folders
+and images (one camera), decoded as BGR uint8."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lanetorch.errors import InputError
+from lanetorch.io.frames import check_frame, list_inputs, read_image, video_info
+
+
+@dataclass
+class Sampled:
+    """Frames in input order, where each came from, and whether they are one drive
+    (frames of videos or bags, in order) or separate photos (images)."""
+    frames: list[np.ndarray]
+    sources: list[str]
+    sequence: bool
+
+
+def _pick(count: int, share: int) -> np.ndarray:
+    """``share`` indices spread evenly over ``range(count)``."""
+    if share >= count:
+        return np.arange(count)
+    return np.unique(np.linspace(0, count - 1, share).round().astype(int))
+
+
+def _video_frames(path: Path, share: int) -> tuple[list[np.ndarray], list[str]]:
+    count, _ = video_info(path)
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(f"{path}: cannot open video (corrupt or unsupported codec)")
+    frames, sources = [], []
+    try:
+        if count is None:           # no frame count in the container: read them all
+            every = []
+            while True:
+                ok, bgr = cap.read()
+                if not ok:
+                    break
+                every.append(bgr)
+            keep = set(_pick(len(every), share).tolist())
+            frames = [check_frame(f, f"{path} frame {i}") for i, f in enumerate(every)
+                      if i in keep]
+            sources = [f"{path} frame {i}" for i in sorted(keep)]
+        else:
+            keep = set(_pick(count, share).tolist())
+            for i in range(count):
+                if not cap.grab():
+                    break
+                if i in keep:
+                    ok, bgr = cap.retrieve()
+                    if ok:
+                        frames.append(check_frame(bgr, f"{path} frame {i}"))
+                        sources.append(f"{path} frame {i}")
+    finally:
+        cap.release()
+    if not frames:
+        raise InputError(f"{path}: video has no readable frames")
+    return frames, sources
+
+
+def _bag_frames(path: Path, share: int, topic: str) -> tuple[list[np.ndarray], list[str]]:
+    from lanetorch.io.rosbag import BagImages
+
+    bag = BagImages(path, topic)
+    keep = set(_pick(len(bag), share).tolist())
+    frames, sources = [], []
+    for f in bag:
+        if f.index in keep:
+            frames.append(np.ascontiguousarray(f.bgr))
+            sources.append(f"{path} message {f.index}")
+    if not frames:
+        raise InputError(f"{path}: no images on topic {topic!r}")
+    return frames, sources
+
+
+def sample_frames(inputs: list[str | Path], max_frames: int,
+                  topic: str = "camera/image_raw") -> Sampled:
+    """Up to ``max_frames`` frames of ``inputs``, shared out by the inputs' frame counts."""
+    items = list_inputs(inputs)
+    if not items:
+        raise InputError("no inputs given")
+    counts = []
+    for kind, path in items:
+        if kind == "video":
+            n, _ = video_info(path)
+            counts.append(n or max_frames)
+        elif kind == "bag":
+            from lanetorch.io.rosbag import BagImages
+            counts.append(len(BagImages(path, topic)))
+        else:
+            counts.append(1)
+    total = sum(counts)
+    images = [i for i, (kind, _) in enumerate(items) if kind == "image"]
+    keep_images = set(np.asarray(images)[_pick(len(images), max_frames * len(images) // total
+                                                or 1)].tolist()) if images else set()
+    frames, sources = [], []
+    for i, ((kind, path), n) in enumerate(zip(items, counts, strict=True)):
+        if kind == "image":
+            if i in keep_images:
+                frames.append(read_image(path))
+                sources.append(str(path))
+            continue
+        share = max(1, int(round(max_frames * n / total)))
+        got = _video_frames(path, share) if kind == "video" else \
+            _bag_frames(path, share, topic)
+        frames += got[0]
+        sources += got[1]
+    sequence = all(kind != "image" for kind, _ in items)
+    return Sampled(frames, sources, sequence)
