@@ -12,11 +12,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 
 import cv2
 import numpy as np
 import pytest
-from conftest import shared_path
+from conftest import REPO, shared_path
 
 from lanetorch.checkpoint import load
 from lanetorch.cli import main
@@ -200,7 +201,7 @@ DRIVES = {
 @pytest.fixture(scope="module", params=list(DRIVES))
 def synthetic(request):
     changes, params, width = DRIVES[request.param]
-    frames, cam = _drive(request.param, changes, 50, 3, params)
+    frames, cam = _drive(request.param, changes, 40, 3, params)
     cfg = RoadCalibrationConfig(lane_width_m=width, dash_period_m=12.0, fit_thresholds=False)
     return calibrate_road(frames, cfg, progress=False), cam
 
@@ -245,29 +246,16 @@ def test_a_given_focal_length_is_kept():
 
 # -- the Udacity dash-cam video (960x540) ------------------------------------------------
 
-# hand-placed labels of the two ego lines in every 10th frame (x0, y0, x1, y1): each line
-# through two points on its paint, placed by eye and moved onto the paint's ridge with a
-# labelling aid (the straight line within 40 px of them with the brightest ridge), every
-# overlay checked by eye; the road is straight enough in rows 340-539 for a line
-SWR_LABELS = {
-    0: ((197, 512, 399, 362), (506, 320, 844, 530)), 10: ((197, 512, 403, 362), (498, 320, 834, 530)),
-    20: ((316, 423, 414, 354), (502, 320, 829, 530)), 30: ((190, 512, 400, 362), (505, 320, 833, 530)),
-    40: ((161, 532, 378, 378), (660, 420, 830, 530)), 50: ((187, 512, 395, 362), (506, 320, 829, 530)),
-    60: ((180, 512, 397, 362), (501, 320, 821, 530)), 70: ((173, 512, 394, 362), (501, 320, 820, 530)),
-    80: ((163, 512, 392, 362), (501, 320, 810, 530)), 90: ((172, 512, 395, 362), (502, 320, 804, 530)),
-    100: ((166, 512, 396, 362), (510, 320, 810, 530)), 110: ((181, 512, 398, 362), (509, 320, 815, 530)),
-    120: ((181, 512, 396, 362), (506, 320, 826, 530)), 130: ((191, 512, 406, 362), (504, 320, 835, 530)),
-    140: ((194, 512, 405, 362), (506, 320, 834, 530)), 150: ((201, 512, 406, 362), (510, 320, 845, 530)),
-    160: ((204, 512, 409, 362), (511, 320, 858, 530)), 170: ((218, 512, 412, 362), (504, 320, 859, 530)),
-    180: ((223, 512, 411, 362), (509, 320, 862, 530)), 190: ((217, 512, 405, 362), (515, 320, 880, 530)),
-    200: ((217, 512, 411, 362), (506, 320, 869, 530)), 210: ((222, 512, 407, 362), (507, 320, 880, 530)),
-    220: ((217, 512, 408, 362), (503, 320, 871, 530))}
-SWR_ROWS = np.arange(539, 339, -10)
+# hand-written labels of the two ego lines in every 10th frame (how they were made:
+# docs/examples/solidWhiteRight-labels/README.md)
+SWR_LABELS = REPO / "docs" / "examples" / "solidWhiteRight-labels"
 
 
-def _label_x(line, rows):
-    x0, y0, x1, y1 = line
-    return x0 + (x1 - x0) * (np.asarray(rows, float) - y0) / (y1 - y0)
+def _swr_labels() -> dict[int, list[np.ndarray]]:
+    from lanetorch.io.labels import read_culane_lines
+
+    return {int(p.name.split(".")[0]): read_culane_lines(p)
+            for p in sorted(SWR_LABELS.glob("*.lines.txt"))}
 
 
 def _video_frames(path):
@@ -300,13 +288,14 @@ def _lower_third_iou(rec, labels, h=540):
     of the frame's lower third (0 when a lane is missing or does not reach them)."""
     if not rec["detected"]:
         return 0.0
+    assert len(labels) == 2
     rows = np.arange(int(np.ceil(2 * h / 3)), h)
     pl, pr = (np.asarray(rec[s]["points"], float) for s in ("left", "right"))
     covered = (rows >= max(pl[:, 1].min(), pr[:, 1].min())) & \
         (rows <= min(pl[:, 1].max(), pr[:, 1].max()))
     xl = np.interp(rows, pl[::-1, 1], pl[::-1, 0])
     xr = np.interp(rows, pr[::-1, 1], pr[::-1, 0])
-    gl, gr = (_label_x(line, rows) for line in labels)
+    gl, gr = (np.interp(rows, lab[::-1, 1], lab[::-1, 0]) for lab in labels)
     inter = np.clip(np.minimum(xr, gr) - np.maximum(xl, gl), 0, None) * covered
     union = (gr - gl) + np.where(covered, xr - xl, 0.0) - inter
     return float(inter.sum() / union.sum())
@@ -319,14 +308,12 @@ def udacity(tmp_path_factory):
     out = tmp / "swr.json"
     assert main(["calibrate-road", str(video), "--out", str(out)]) == 0
     frames = _video_frames(video)
-    # the labels as CULane files, for the fit with labels
+    # the labels beside their frames, for the fit with labels
     labels = tmp / "labels"
     labels.mkdir()
-    for i, lines in SWR_LABELS.items():
+    for i in _swr_labels():
         cv2.imwrite(str(labels / f"{i:05d}.png"), frames[i])
-        (labels / f"{i:05d}.lines.txt").write_text("".join(
-            " ".join(f"{x:.2f} {y}" for x, y in zip(_label_x(line, SWR_ROWS), SWR_ROWS,
-                                                    strict=True)) + "\n" for line in lines))
+        shutil.copy(SWR_LABELS / f"{i:05d}.lines.txt", labels)
     labelled = tmp / "swr_labels.json"
     assert main(["calibrate-road", "--labels", str(labels), "--format", "culane",
                  "--geometry-only", "--out", str(labelled)]) == 0
@@ -347,7 +334,9 @@ def test_udacity_outputs_a_person_can_check(udacity):
 def test_udacity_ego_lane_in_90_percent_of_labelled_frames(udacity):
     out, _, frames = udacity
     records = _records(out, frames)
-    ious = [_lower_third_iou(records[i], lines) for i, lines in SWR_LABELS.items()]
+    labels = _swr_labels()
+    assert len(labels) == 23
+    ious = [_lower_third_iou(records[i], lines) for i, lines in labels.items()]
     assert np.mean(np.array(ious) >= 0.8) >= 0.9, np.round(ious, 2)
     assert sum(r["detected"] for r in records) >= 0.9 * len(records)
 

@@ -58,7 +58,8 @@ DOCS = {
 }
 
 def command_module(name: str) -> str:
-    """The module of sub-command ``name`` (``calibrate-road`` -> ``lanetorch.cli.calibrate_road``)."""
+    """The module of sub-command ``name``: ``calibrate-road`` is in
+    ``lanetorch.cli.calibrate_road``."""
     return f"lanetorch.cli.{name.replace('-', '_')}"
 
 

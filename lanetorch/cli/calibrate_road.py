@@ -164,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  horizon row {pm('horizon_row_px', '.1f')} px, pitch {pm('pitch_deg', '.2f')} "
           f"deg, yaw {pm('yaw_deg', '.2f')} deg, roll {cam['roll_deg']:.2f} deg")
     print(f"  height {pm('height_m', '.3f')} m for a {args.lane_width_m:g} m lane")
-    print(f"  focal length {pm('fx_px', '.0f')} px ({rep['focal_length']['source']})")
+    print(f"  focal length {pm('fx_px', '.0f')} px, from the "
+          + rep["focal_length"]["source"].replace(" (", ": ").removesuffix(")"))
     print(f"  thresholds: {rep['thresholds']['kept']}")
     for line in result.warnings:
         print(f"warning: {line}")

@@ -231,7 +231,9 @@ class RoadCalibrator:
                  "fx_before_px": round(est.camera["fx"], 2)}
         self.dash = (z, profiles, dp)
         if dp.period_m is None:
-            entry["source"] = "prior (no consistent broken-line period found)"
+            why = "no straight stretch" if not any(d.straight for d in est.dets) else \
+                "no broken lines" if dp.lanes == 0 else "no consistent broken-line period"
+            entry["source"] = f"prior ({why})"
             return est.camera, entry
         fx = est.camera["fx"] * cfg.dash_period_m / dp.period_m
         w = self.size[0]
@@ -257,8 +259,10 @@ class RoadCalibrator:
             for k, v in camera_summary(cam).items():
                 if isinstance(v, float):
                     values.setdefault(k, []).append(v)
+        # the intrinsics are the same in every block, and so is a roll assumed level
+        held = ("fx", "fy", "cx", "cy") + (("roll",) if est.horizon.tilt is None else ())
         out = {k: round(float(np.std(v)), 4) for k, v in values.items()
-               if len(v) >= 2 and not k.startswith(("fx", "fy", "cx", "cy"))}
+               if len(v) >= 2 and not k.startswith(held)}
         if not self.fx_given and getattr(self, "dash", None) is not None:
             z, profiles, dp = self.dash
             fxs = []
@@ -382,11 +386,11 @@ class RoadCalibrator:
             focal_entry = {"source": "prior (no dash period given)"}
         if focal_entry["source"].startswith("prior"):
             focal_entry["fx_px"] = round(est.camera["fx"], 2)
+            why = focal_entry["source"].removeprefix("prior (").removesuffix(")")
             self.warnings.append(
-                f"focal length not measured ({focal_entry['source'].removeprefix('prior ')}"
-                f"): {est.camera['fx']:.0f} px is a {DEFAULT_FX_PER_WIDTH:g} x width prior; "
-                "distances along the road and curvatures scale with it (give --fx or "
-                "--calibration)")
+                f"focal length not measured ({why}): {est.camera['fx']:.0f} px is a "
+                f"{DEFAULT_FX_PER_WIDTH:g} x width prior; distances along the road and "
+                "curvatures scale with it (give --fx or --calibration)")
         spread = self.uncertainty(est)
         ckpt, th_entry = (self.fit_thresholds(est) if cfg.fit_thresholds else
                           (road_checkpoint(est.camera, self.size, cfg.name, self.hood),

@@ -106,8 +106,9 @@ class Horizon:
     """What a set of frames agrees on: the road's vanishing point ``(u, v)`` (px, medians),
     the robust spread of the frames' own (``spread_u_px``, ``spread_v_px``), the most
     common lane width over camera height ``width_over_height`` (the difference of the ego
-    lines' slopes, :func:`width_mode`), the horizon's tilt ``tilt`` (dv/du, None when the vanishing points do not move
-    enough across the image to tell it) and the frames that count."""
+    lines' slopes, :func:`width_mode`), the horizon's tilt ``tilt`` (dv/du, None when the
+    vanishing points do not move enough across the image to tell it) and the frames that
+    count."""
     u: float
     v: float
     spread_u_px: float
