@@ -168,6 +168,38 @@ def test_frames_without_lines_fail_with_one_line_and_write_nothing(tmp_path, cap
         calibrate_road([np.zeros((120, 160, 3), np.uint8)] * 3, progress=False)
 
 
+def _numbered(n, size=(64, 48)):
+    """Frames whose grey level is their index times 5."""
+    return [np.full((size[1], size[0], 3), 5 * i, np.uint8) for i in range(n)]
+
+
+def test_frames_are_spread_over_videos_bags_and_folders(tmp_path, monkeypatch):
+    from lanetorch.io.rosbag import write_image_bag
+    from training.road_calibration import inputs
+
+    video = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    for f in _numbered(40):
+        writer.write(f)
+    writer.release()
+    got = inputs.sample_frames([video], 5)
+    levels = [int(round(f.mean() / 5)) for f in got.frames]
+    assert levels == [0, 10, 20, 29, 39] and got.sequence
+    assert got.sources[1] == f"{video} frame 10"
+    monkeypatch.setattr(inputs, "SEEK_STRIDE", 1)        # a long video: seeking
+    assert [int(round(f.mean() / 5)) for f in inputs.sample_frames([video], 5).frames] == \
+        levels
+    bag = write_image_bag(tmp_path / "drive.bag", _numbered(20))
+    got = inputs.sample_frames([bag], 4)
+    assert [int(round(f.mean() / 5)) for f in got.frames] == [0, 6, 13, 19] and got.sequence
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for i, f in enumerate(_numbered(6)):
+        cv2.imwrite(str(folder / f"{i:02d}.png"), f)
+    got = inputs.sample_frames([folder], 3)
+    assert [int(round(f.mean() / 5)) for f in got.frames] == [0, 2, 5] and not got.sequence
+
+
 def test_cli_default_dash_period_is_the_calibrations():
     from lanetorch.cli import calibrate_road as cli
 
@@ -242,6 +274,37 @@ def test_a_given_focal_length_is_kept():
     result = calibrate_road(frames, cfg, progress=False)
     assert result.report["focal_length"]["source"] == "given"
     assert result.checkpoint.camera["fx"] == cam.fx
+
+
+def test_self_training_moves_a_too_strict_band_onto_the_paint():
+    # the GEM camera, known; the marking band set far too strict (contrast 80 %, the
+    # paint's is 20-60 %): the lanes the head still finds teach the band where paint is
+    from lanetorch.checkpoint import Band
+    from training.fit import FitConfig, candidate_thresholds, fit
+    from training.road_calibration.detections import detect
+    from training.road_calibration.start import road_checkpoint
+    from training.road_calibration.thresholds import training_frames
+
+    frames, cam = _drive("gem", {}, 12, 3, {"radius_m": 0.0})
+    camera = {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "pitch": 0.0,
+              "yaw": 0.0, "roll": 0.0, "height_m": cam.height_m}
+    start = road_checkpoint(camera, cam.image_size, "gem", hood_rows_px=cam.hood_rows_px)
+    strict = dataclasses.replace(start, thresholds=dataclasses.replace(
+        start.thresholds, marking=Band(80.0, 255.0), gradient=Band(40.0, 255.0, False)))
+    dets = detect(strict, frames, sequence=True)
+    assert sum(d.confident for d in dets) >= 6
+    fc = FitConfig(steps=40, fit_geometry=False, tune_detection=False, bev_range="init")
+    features = dataclasses.replace(strict, thresholds=candidate_thresholds(
+        strict.thresholds, fc.candidate_bands))
+    tf = training_frames(frames, dets, strict, features, 4.4, 6, [str(i) for i in range(12)])
+    # the pseudo-labels are paint: brighter than the road around them
+    grey = cv2.cvtColor(frames[dets[0].index], cv2.COLOR_BGR2GRAY)
+    lane = tf[0].lane.numpy()
+    assert lane.sum() > 200 and grey[lane].mean() > grey[tf[0].care.numpy() & ~lane].mean() + 60
+    fitted = fit(strict, tf, fc, progress=False).checkpoint
+    assert fitted.thresholds.marking.low < 50.0
+    assert sum(d.confident for d in detect(fitted, frames, sequence=True)) >= \
+        sum(d.confident for d in dets)
 
 
 # -- the Udacity dash-cam video (960x540) ------------------------------------------------

@@ -12,6 +12,9 @@ import numpy as np
 from lanetorch.errors import InputError
 from lanetorch.io.frames import check_frame, list_inputs, read_image, video_info
 
+# videos with more than this many frames per frame kept are read by seeking
+SEEK_STRIDE = 30
+
 
 @dataclass
 class Sampled:
@@ -47,6 +50,14 @@ def _video_frames(path: Path, share: int) -> tuple[list[np.ndarray], list[str]]:
             frames = [check_frame(f, f"{path} frame {i}") for i, f in enumerate(every)
                       if i in keep]
             sources = [f"{path} frame {i}" for i in sorted(keep)]
+        elif count > SEEK_STRIDE * share:
+            # a long video: seek to each frame rather than decode every one on the way
+            for i in _pick(count, share).tolist():
+                cap.set(cv2.CAP_PROP_POS_FRAMES, i)
+                ok, bgr = cap.read()
+                if ok:
+                    frames.append(check_frame(bgr, f"{path} frame {i}"))
+                    sources.append(f"{path} frame {i}")
         else:
             keep = set(_pick(count, share).tolist())
             for i in range(count):
