@@ -195,13 +195,21 @@ class LaneDetector:
         self.tracker.reset()
         self._failing = False
 
+    def check_frame(self, bgr: np.ndarray, source: str) -> None:
+        """Raise :class:`InputError` (naming ``source``) if this frame cannot be processed
+        (empty, another size without ``resize``, not the calibration's size)."""
+        self._prepare(bgr, source)
+
     def _prepare(self, bgr: np.ndarray, source: str) -> tuple[np.ndarray, bool]:
         """The frame at the checkpoint's size, and whether it was padded / cropped."""
         w, h = self.ckpt.image_size
         if bgr is None or bgr.size == 0:
             raise InputError(f"{source}: empty frame")
         if self.undistort is not None:
-            bgr = self.undistort(bgr)
+            try:
+                bgr = self.undistort(bgr)
+            except InputError as exc:  # name the frame, not just "frame"
+                raise InputError(f"{source}: {str(exc).removeprefix('frame: ')}") from exc
         h0, w0 = bgr.shape[:2]
         if (h0, w0) == (h, w):
             return bgr, False

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from lanetorch.io.atomic import atomic_path, atomic_write_text
+from lanetorch.io.image_files import imwrite
 
 # Tableau 10, BGR: one colour per curve, none repeated for up to 10 curves
 COLOURS_BGR = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214),
@@ -121,7 +122,7 @@ def plot_loss_curves(history: dict[str, list[float]], path: str | Path,
     cv2.putText(img, f"{title}: loss per term (log scale)", (left, 22), font, 0.6,
                 (40, 40, 40), 1, cv2.LINE_AA)
     with atomic_path(path) as tmp:
-        cv2.imwrite(str(tmp), img)
+        imwrite(tmp, img, ".png")
 
 
 def write_report(path: str | Path, report: dict) -> None:

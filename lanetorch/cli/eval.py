@@ -13,8 +13,9 @@ import json
 import sys
 from pathlib import Path
 
+from lanetorch.cli import types
 from lanetorch.errors import InputError
-from lanetorch.io.atomic import atomic_path, atomic_write_text
+from lanetorch.io.atomic import atomic_path, atomic_write_text, prepare_output_folder
 from lanetorch.io.progress import Progress
 
 # lanetorch.io.labels.FORMATS (tested equal); the readers load OpenCV, so they are
@@ -34,12 +35,12 @@ def add_arguments(p) -> None:
     p.add_argument("--format", required=True, choices=FORMATS, help="label format")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default: an 'eval' folder beside --pred)")
-    p.add_argument("--worst", type=int, default=6, metavar="N",
+    p.add_argument("--worst", type=types.WORST_FRAMES, default=6, metavar="N",
                    help="frames in the worst-frames picture (0: no picture)")
     p.add_argument("--only-predicted", action="store_true",
                    help="score only the labelled frames that have a prediction record "
                         "(when detect ran on a subset)")
-    p.add_argument("--tile-width", type=int, default=640, metavar="PX",
+    p.add_argument("--tile-width", type=types.TILE_WIDTH_PX, default=640, metavar="PX",
                    help="width in pixels of each frame in the worst-frames picture")
     p.add_argument("--pred-size", default=None, metavar="WxH",
                    help="only when detect ran on resized copies of the labelled images: "
@@ -53,8 +54,8 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as exc:
         raise InputError(f"--pred-size: expected WxH such as 1242x375, got {text!r}") from exc
-    if w < 1 or h < 1:
-        raise InputError(f"--pred-size: expected positive sizes, got {text!r}")
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise InputError(f"--pred-size: expected sizes from 1 to 16384, got {text!r}")
     return w, h
 
 
@@ -85,8 +86,6 @@ def _table(summary: dict) -> str:
 
 
 def run(args) -> int:
-    import cv2
-
     from lanetorch.evaluation.evaluate import (
         evaluate,
         pair_records,
@@ -94,6 +93,7 @@ def run(args) -> int:
         scale_records,
     )
     from lanetorch.evaluation.worst_frames import worst_frames_image
+    from lanetorch.io.image_files import imwrite
     from lanetorch.io.labels import read_labels
 
     try:
@@ -105,6 +105,7 @@ def run(args) -> int:
         if args.pred_size:
             records = scale_records(records, _size(args.pred_size), frames)
         out = Path(args.out) if args.out else Path(args.pred).parent / "eval"
+        prepare_output_folder(out)
         with Progress(len(frames), "eval") as bar:
             result = evaluate(records, frames, args.pred, progress=bar)
     except InputError as exc:
@@ -124,7 +125,7 @@ def run(args) -> int:
         if args.worst > 0 else None
     if picture is not None:
         with atomic_path(out / "eval_worst.png") as tmp:
-            if not cv2.imwrite(str(tmp), picture):
+            if not imwrite(tmp, picture, ".png"):
                 print(f"error: {out / 'eval_worst.png'}: cannot write", file=sys.stderr)
                 return 1
     print(_table(summary))

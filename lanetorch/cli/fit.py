@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
+import tempfile
 from pathlib import Path
 
-from lanetorch.errors import InputError
+from lanetorch.cli import types
+from lanetorch.errors import InputError, describe_error
 
 HELP = "fit thresholds and bird's-eye geometry to labelled frames"
 
@@ -34,19 +37,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="JSON",
                    help="checkpoint JSON to write; the report (.report.json) and the "
                    "loss-curve picture (.loss.png) go beside it")
-    p.add_argument("--steps", type=int, default=300, metavar="N", help="optimisation steps")
-    p.add_argument("--frames", type=int, default=None, metavar="K",
+    p.add_argument("--steps", type=types.STEPS, default=300, metavar="N",
+                   help="optimisation steps")
+    p.add_argument("--frames", type=types.FIT_FRAMES, default=None, metavar="K",
                    help="use the first K frames (default: all; --render: 64)")
-    p.add_argument("--skip", type=int, default=0, metavar="K", help="skip this many frames first")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--skip", type=types.SKIP, default=0, metavar="K",
+                   help="skip this many frames first")
+    p.add_argument("--seed", type=types.SEED, default=0,
                    help="random seed of the rendered drives (--render) and of the fit")
-    p.add_argument("--lane-width-m", type=float, default=3.6, metavar="M",
+    p.add_argument("--lane-width-m", type=types.LANE_WIDTH_M, default=3.6, metavar="M",
                    help="lane width assumed where labels carry none (real data)")
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
     p.add_argument("--select-bands", action="store_true",
                    help="fit which threshold bands are on as well as their edges")
+    p.add_argument("--bands", default=None, metavar="NAMES",
+                   help="with --select-bands: the bands it may switch on or off, comma "
+                        "separated (default: gradient,color,white_l,yellow_h,marking,edge)")
+    p.add_argument("--threshold-fit", choices=["pixels", "detection"], default="pixels",
+                   help="how the bands are fitted: the soft pixel loss (and with "
+                        "--tune-detection the detection stage after it), or the detection "
+                        "stage alone from the start's bands (real labels are too coarse for "
+                        "pixel losses: a start fitted on synthetic frames, refined by the "
+                        "lanes it finds)")
     p.add_argument("--tune-detection", action="store_true",
                    help="last, switch and move bands while the lanes found on the fit "
                         "frames improve (slower; see docs/fitting.md)")
@@ -56,11 +70,47 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "4 rows; default) or the starting checkpoint's")
 
 
+def threshold_stage(cfg, how: str):
+    """The config of the thresholds-only stage: the soft pixel fit, or (``detection``) no
+    pixel stage at all, the detection stage alone from the start's bands."""
+    cfg = dataclasses.replace(cfg, fit_geometry=False)
+    if how == "detection":
+        cfg = dataclasses.replace(cfg, steps=0, coarse_step=0.0, select_bands=False,
+                                  tune_detection=True)
+    return cfg
+
+
 def _init_checkpoint(spec: str):
     from lanetorch.checkpoint import load, load_preset
 
     path = Path(spec)
     return load(path) if path.suffix == ".json" or path.exists() else load_preset(spec)
+
+
+def _output_paths(out: Path) -> list[Path]:
+    stem = out.with_suffix("")
+    return [out, Path(f"{stem}.report.json"), Path(f"{stem}.loss.png")]
+
+
+def _save_or_rescue(ckpt, out: Path) -> Path | None:
+    """Save the fitted checkpoint at ``out``; if that fails after all the fitting (the disk
+    filled up, the folder went read-only), save it in the temporary folder instead and say
+    where. Returns the rescue path, None when ``out`` was written."""
+    try:
+        ckpt.save(out)
+        return None
+    except OSError as exc:
+        print(f"error: {describe_error(exc)}", file=sys.stderr)
+        fd, rescue = tempfile.mkstemp(prefix=f"{out.stem}.", suffix=".json")
+        os.close(fd)
+        ckpt.save(rescue)
+        print(f"the fitted checkpoint is saved at {rescue} instead", file=sys.stderr)
+        return Path(rescue)
+
+
+def _usable(frames) -> bool:
+    """Whether any frame carries a label the fit can use (lane pixels or ego lanes)."""
+    return any(bool(f.lane.any()) or f.ego is not None for f in frames)
 
 
 def _default_init(args: argparse.Namespace) -> tuple[str, str]:
@@ -84,8 +134,11 @@ def _default_init(args: argparse.Namespace) -> tuple[str, str]:
         if scenario in ("highway", "gem"):
             return start_for(scenario=scenario)
         raise InputError(f"{meta}: unknown scenario {scenario!r}; name a start with --init")
-    first = read_labels(data, args.format)[args.skip]
-    h, w = read_image(first.image_path).shape[:2]
+    labelled = read_labels(data, args.format)
+    if args.skip >= len(labelled):
+        raise InputError(f"{data}: --skip {args.skip} leaves none of the {len(labelled)} "
+                         "labelled frames")
+    h, w = read_image(labelled[args.skip].image_path).shape[:2]
     return start_for((w, h))
 
 
@@ -93,17 +146,26 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from lanetorch.checkpoint import CheckpointError
+    from lanetorch.geometry.bonnet import bonnet_top_rows, region_above
     from lanetorch.io.frames import read_image
     from lanetorch.io.labels import read_labels
     from training.adapt import adapt_to_image_size
     from training.dataset import load_frames, render_frames
-    from training.fit import FitConfig, candidate_thresholds, fit
+    from training.fit import FitConfig, candidate_thresholds
     from training.report import plot_loss_curves, write_report
 
     # fitting works on many small tensors: one thread avoids synchronisation costs that
     # made loading and fitting several times slower on a busy 2-core machine
     torch.set_num_threads(1)
+    from lanetorch.io.atomic import check_output_file
+
+    out = Path(args.out)
     try:
+        if args.geometry_only and args.thresholds_only:
+            raise InputError("--geometry-only and --thresholds-only together leave nothing "
+                             "to fit; give one of them")
+        for path in _output_paths(out):  # before the fit, not after it
+            check_output_file(path)
         if args.init is None:
             args.init, why = _default_init(args)
             print(f"no --init given: starting from {args.init} ({why})")
@@ -113,9 +175,18 @@ def run(args: argparse.Namespace) -> int:
                         fit_geometry=not args.thresholds_only,
                         select_bands=args.select_bands, bev_range=args.bev_range,
                         tune_detection=args.tune_detection)
+        if args.bands:
+            names = tuple(n.strip() for n in args.bands.split(",") if n.strip())
+            unknown = sorted(set(names) - set(FitConfig().candidate_bands))
+            if unknown or not names:
+                raise InputError(f"--bands: unknown band(s) {', '.join(unknown) or '(none)'}; "
+                                 f"choose from {', '.join(FitConfig().candidate_bands)}")
+            cfg = dataclasses.replace(cfg, candidate_bands=names)
+        if args.threshold_fit == "detection":
+            cfg = dataclasses.replace(cfg, tune_detection=True)
         # the frames' feature planes: every candidate band's when the bands are fitted
         features_for = init
-        if cfg.select_bands:
+        if cfg.select_bands or cfg.tune_detection:
             features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
                 init.thresholds, cfg.candidate_bands))
         if args.render:
@@ -130,41 +201,48 @@ def run(args: argparse.Namespace) -> int:
         else:
             data = Path(args.data)
             if args.format != "synthetic":
-                first = read_labels(data, args.format)[args.skip]
-                h, w = read_image(first.image_path).shape[:2]
+                labelled = read_labels(data, args.format)
+                if args.skip >= len(labelled):
+                    raise InputError(f"{data}: --skip {args.skip} leaves none of the "
+                                     f"{len(labelled)} labelled frames")
+                h, w = read_image(labelled[args.skip].image_path).shape[:2]
                 init = adapt_to_image_size(init, (w, h))
                 features_for = adapt_to_image_size(features_for, (w, h))
+                # the car's bonnet (and burnt-in text) is no road: out of the region of
+                # interest, and the bird's-eye view starts above it
+                chosen = labelled[args.skip:args.skip + args.frames if args.frames else None]
+                bonnet = bonnet_top_rows([read_image(f.image_path) for f in chosen
+                                          if f.image_size in (None, (w, h))])
+                roi = region_above(bonnet, (w, h),
+                                   top_row=float(init.roi[:, 1].min())
+                                   if init.roi is not None else 0.0)
+                if roi is not None:
+                    init = dataclasses.replace(init, roi=roi)
+                    features_for = dataclasses.replace(features_for, roi=roi)
+                    cfg = dataclasses.replace(cfg, hood_rows_px=int(h - bonnet[w // 2]))
+                    print(f"bonnet in view: rows {int(bonnet.min())}-{h - 1}, "
+                          f"{h - int(bonnet[w // 2])} rows at the centre; kept out of the "
+                          "region of interest")
             frames = load_frames(data, args.format, features_for, args.frames, args.skip,
                                  args.lane_width_m)
+        if not _usable(frames):
+            raise InputError(f"{data}: no frame carries a usable label (every lane mask is "
+                             "empty and no ego lanes are labelled: are the labels empty, or "
+                             "for images of another size?)")
     except (InputError, CheckpointError, ValueError, IndexError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
     print(f"fitting {init.name} to {len(frames)} frames of {data} ({args.steps} steps)")
-    if not args.render and args.format != "synthetic" and cfg.fit_geometry and \
-            cfg.fit_thresholds:
-        # a new real camera: the start's geometry may be far off, and the pixels that count
-        # for the thresholds are those the bird's-eye view sees. So the geometry first (the
-        # labelled polylines alone), then the thresholds over the view it gives.
-        stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0,
-                                                      select_bands=False,
-                                                      tune_detection=False))
-        before = stage.before
-        init = stage.checkpoint
-        features_for = init
-        if cfg.select_bands:
-            features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
-                init.thresholds, cfg.candidate_bands))
-        frames = load_frames(data, args.format, features_for, args.frames, args.skip,
-                             args.lane_width_m)
-        result = fit(init, frames, dataclasses.replace(cfg, fit_geometry=False))
-        result.before = before
-    else:
-        result = fit(init, frames, cfg)
+    try:
+        result = _fit(args, init, frames, data, cfg)
+    except ValueError as exc:  # e.g. "no loss term applies": no usable label after all
+        print(f"error: {data}: cannot fit: {exc}", file=sys.stderr)
+        return 2
     ckpt = result.checkpoint
     ckpt.name = args.name or out.stem
     ckpt.notes = f"fitted from {args.init} on {len(frames)} frames of {data}, {args.steps} steps"
-    ckpt.save(out)
+    if _save_or_rescue(ckpt, out) is not None:
+        return 1
     stem = out.with_suffix("")
     report = {"checkpoint": str(out), "data": str(data),
               "format": "synthetic" if args.render else args.format,
@@ -179,3 +257,34 @@ def run(args: argparse.Namespace) -> int:
     for key in ("thresholds", "camera"):
         print(f"  {key}: {result.before[key]} -> {result.after[key]}")
     return 0
+
+
+def _fit(args, init, frames, data, cfg):
+    from training.dataset import load_frames
+    from training.fit import candidate_thresholds, fit
+
+    if not args.render and args.format != "synthetic" and cfg.fit_geometry and \
+            cfg.fit_thresholds:
+        # a new real camera: the start's geometry may be far off, and the pixels that count
+        # for the thresholds are those the bird's-eye view sees. So the geometry first (the
+        # labelled polylines alone), then the thresholds over the view it gives.
+        stage = fit(init, frames, dataclasses.replace(cfg, fit_thresholds=False, w_mask=0.0,
+                                                      select_bands=False,
+                                                      tune_detection=False))
+        before = stage.before
+        init = stage.checkpoint
+        features_for = init
+        if cfg.select_bands or cfg.tune_detection:
+            features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
+                init.thresholds, cfg.candidate_bands))
+        frames = load_frames(data, args.format, features_for, args.frames, args.skip,
+                             args.lane_width_m)
+        result = fit(init, frames, threshold_stage(cfg, args.threshold_fit))
+        result.before = before
+    else:
+        if args.threshold_fit == "detection":
+            # the pose still descends; the bands stay where they start until the last stage
+            cfg = dataclasses.replace(cfg, coarse_step=0.0, select_bands=False,
+                                      lr_threshold=0.0)
+        result = fit(init, frames, cfg)
+    return result

@@ -6,6 +6,8 @@ import argparse
 import importlib.util
 import sys
 
+from lanetorch.cli import types
+
 HELP = ("run the ROS node lane_detection (ROS 1, or ROS 2 with --ros2): camera/image_raw "
         "in; lane_detection/annotate, /birdseye and /lanes out")
 
@@ -29,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sensor_msgs/Image topic to subscribe to; ROS 2 also takes "
                              "CompressedImage on TOPIC/compressed "
                              "(default: the input_topic parameter, else camera/image_raw)")
-    parser.add_argument("--log-every-s", type=float, default=None, metavar="S",
+    parser.add_argument("--log-every-s", type=types.LOG_EVERY_S, default=None, metavar="S",
                         help="seconds between frames/s log lines (default 5)")
     parser.add_argument("--resize", action="store_true", default=None,
                         help="resize frames of another size to the checkpoint's image size "

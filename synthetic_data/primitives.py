@@ -1,0 +1,352 @@
+"""Solid objects over the ground (varied world): boxes, upright panels and outlines in
+road coordinates, drawn far to near with OpenCV.
+
+A vertex is ``(s, d, y)``: metres along the road, right of the ego lane centre-line, and
+above the road. A :class:`ShapeBuilder` collects an object's faces once per sequence (a
+building, a parked car) or once per vehicle (moving traffic, placed at ``s = 0``); the
+frozen :class:`Shapes` are then drawn each frame by :func:`draw`, which picks the faces
+the camera sees, maps the vertices onto the road's arc
+(:func:`~synthetic_data.road.road_to_ground`, so a building follows the bend it stands
+on), clips them 0.5 m in front of the camera and fills them in painter's order. All of it
+is array work; only the fills loop in Python.
+
+Every filled pixel below the horizon gets its material code in an object buffer (the
+renderer marks those pixels occluded, so labels behind them drop out); foliage gets it
+everywhere (it is textured).
+
+Faces are lit by the sequence's sun: a face's colour is its albedo times
+``(ambient + sun * max(0, n . L)) / (ambient + sun * sin(elevation))``, relative to the
+lit ground (so the exposure of the ground and of the objects agree).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from synthetic_data.road import RoadPose, road_to_ground
+
+# material codes of the object buffer (0: nothing drawn)
+SOLID, FOLIAGE, FACADE, GLASS, METAL, DARK = 1, 2, 3, 4, 5, 6
+# relative texture amplitude of each material (index = code): foliage only (the image-space
+# texture costs a pass over the pixels it covers)
+MATERIAL_TEXTURE = (0.0, 0.0, 0.42, 0.0, 0.0, 0.0, 0.0)
+TEXTURED = (FOLIAGE,)
+Z_NEAR_M = 0.5
+SUBPIXEL_BITS = 4
+MIN_AREA_PX = 0.3            # faces smaller than this (bounding box) are not drawn
+# face orientations: towards -s, +s, -d, +d, +y, -y, and "always drawn"
+BACK, FRONT, LEFT, RIGHT, TOP, BOTTOM, ANY = range(7)
+NORMALS = ((-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 1.0, 0.0),
+           (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), None)
+OUTLINE_VERTS = 18
+NEVER = 1e9
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Sun and sky light of a sequence; ``towards_sun`` in (s, d, y) (unit vector)."""
+    towards_sun: tuple[float, float, float]
+    sun: float            # direct share of the ground's light
+    ambient: float
+
+    @staticmethod
+    def from_angles(azimuth_rad: float, elevation_rad: float, sun: float) -> Lighting:
+        ce = math.cos(elevation_rad)
+        return Lighting((ce * math.cos(azimuth_rad), ce * math.sin(azimuth_rad),
+                         math.sin(elevation_rad)), sun, 1.0 - sun)
+
+    def factor(self, normal: tuple[float, float, float] | None) -> float:
+        """Brightness of a surface with this normal relative to the lit road."""
+        if normal is None:
+            return 1.0
+        ls, ld, ly = self.towards_sun
+        ndotl = max(0.0, normal[0] * ls + normal[1] * ld + normal[2] * ly)
+        return (self.ambient + self.sun * ndotl) / (self.ambient + self.sun * max(ly, 0.05))
+
+
+class ShapeBuilder:
+    """Collects faces. Each face carries its orientation and plane (to decide per frame
+    whether the camera sees it), its object's reference point and painter's bias, and a
+    level-of-detail window: drawn while ``lo <= ref + offset < hi`` (metres ahead)."""
+
+    def __init__(self, lighting: Lighting):
+        self.light = lighting
+        self.face_light = tuple(lighting.factor(n) for n in NORMALS)
+        self.quads: list[tuple] = []
+        self.info: list[tuple] = []      # face, plane, r, g, b, material, ks, kd, bias,
+        #                                  lod_ref, lod_lo, lod_hi, s_min, s_max
+        self.outlines: list[np.ndarray] = []
+        self.outline_info: list[tuple] = []
+        self.key = (0.0, 0.0, 0.0)
+        self.lod = (0.0, -NEVER, NEVER)
+
+    def object(self, ks: float, kd: float, bias: float = 0.0) -> None:
+        """Start an object: its faces are ordered by the distance to ``(ks, kd)``."""
+        self.key = (ks, kd, bias)
+        self.lod = (0.0, -NEVER, NEVER)
+
+    def detail(self, ref: float = 0.0, lo: float = -NEVER, hi: float = NEVER) -> None:
+        """Level of detail for the faces added next (``ref`` in the object's s)."""
+        self.lod = (ref, lo, hi)
+
+    def _face(self, verts: tuple, face: int, plane: float, rgb, material: int) -> None:
+        f = self.face_light[face]
+        s_vals = verts[0::3]
+        self.quads.append(verts)
+        self.info.append((face, plane, rgb[0] * f, rgb[1] * f, rgb[2] * f, material)
+                         + self.key + self.lod + (min(s_vals), max(s_vals)))
+
+    def box(self, s0: float, s1: float, d0: float, d1: float, y0: float, y1: float, rgb,
+            material: int, top_rgb=None, top: bool = True,
+            ends: tuple[bool, bool] = (True, True)) -> None:
+        """An axis-aligned box: its side faces, its ends (``ends``: back, front; off for the
+        inner ends of a long object's segments), its top (and bottom, seen from below)."""
+        if ends[0]:
+            self._face((s0, d0, y0, s0, d1, y0, s0, d1, y1, s0, d0, y1), BACK, s0, rgb,
+                       material)
+        if ends[1]:
+            self._face((s1, d0, y0, s1, d1, y0, s1, d1, y1, s1, d0, y1), FRONT, s1, rgb,
+                       material)
+        self._face((s0, d0, y0, s1, d0, y0, s1, d0, y1, s0, d0, y1), LEFT, d0, rgb, material)
+        self._face((s0, d1, y0, s1, d1, y0, s1, d1, y1, s0, d1, y1), RIGHT, d1, rgb, material)
+        if top:
+            self._face((s0, d0, y1, s1, d0, y1, s1, d1, y1, s0, d1, y1), TOP, y1,
+                       rgb if top_rgb is None else top_rgb, material)
+            self._face((s0, d0, y0, s1, d0, y0, s1, d1, y0, s0, d1, y0), BOTTOM, y0, rgb,
+                       material)
+
+    def panel_d(self, s0: float, s1: float, d: float, y0: float, y1: float, rgb,
+                material: int, facing: int) -> None:
+        """An upright rectangle at constant ``d`` seen from the ``facing`` side (-1: from
+        smaller d): a facade's window, a car's wheel."""
+        self._face((s0, d, y0, s1, d, y0, s1, d, y1, s0, d, y1), LEFT if facing < 0 else RIGHT,
+                   d, rgb, material)
+
+    def panel_s(self, s: float, d0: float, d1: float, y0: float, y1: float, rgb,
+                material: int, lit: bool = True) -> None:
+        """An upright rectangle at constant ``s`` seen from behind (a sign, a rear lamp)."""
+        f = 1.0 if lit else 1.0 / self.face_light[BACK]
+        self._face((s, d0, y0, s, d1, y0, s, d1, y1, s, d0, y1), BACK, s,
+                   tuple(c * f for c in rgb), material)
+
+    def ground_quad(self, s0: float, s1: float, d0: float, d1: float, rgb,
+                    material: int) -> None:
+        """A flat rectangle on the road (a contact shadow), unlit, always drawn."""
+        self._face((s0, d0, 0.0, s1, d0, 0.0, s1, d1, 0.0, s0, d1, 0.0), ANY, 0.0, rgb,
+                   material)
+
+    def outline(self, verts: np.ndarray, rgb, material: int) -> None:
+        """A simple polygon (n <= 18, 3) at constant s seen from behind, unlit."""
+        v = np.asarray(verts, dtype=np.float64)
+        if len(v) < OUTLINE_VERTS:
+            v = np.concatenate([v, np.repeat(v[-1:], OUTLINE_VERTS - len(v), 0)])
+        self.outlines.append(v)
+        self.outline_info.append((float(v[0, 0]), rgb[0], rgb[1], rgb[2], material) + self.key
+                                 + self.lod + (len(self.quads),))
+
+    def freeze(self) -> Shapes:
+        return Shapes(self)
+
+
+class Shapes:
+    """Frozen faces of many objects as arrays (see :class:`ShapeBuilder`)."""
+
+    def __init__(self, b: ShapeBuilder):
+        n = len(b.quads)
+        self.verts = np.asarray(b.quads, dtype=np.float64).reshape(n, 4, 3)
+        info = np.asarray(b.info, dtype=np.float64).reshape(n, 14)
+        self.face = info[:, 0].astype(np.int64)
+        self.plane, self.rgb, self.material = info[:, 1], info[:, 2:5], info[:, 5].astype(int)
+        self.ks, self.kd, self.bias = info[:, 6], info[:, 7], info[:, 8]
+        self.lod_ref, self.lod_lo, self.lod_hi = info[:, 9], info[:, 10], info[:, 11]
+        self.s_min, self.s_max = info[:, 12], info[:, 13]
+        self.order = np.arange(n, dtype=np.float64)
+        m = len(b.outlines)
+        self.o_verts = (np.stack(b.outlines) if m else
+                        np.zeros((0, OUTLINE_VERTS, 3)))
+        oi = np.asarray(b.outline_info, dtype=np.float64).reshape(m, 12)
+        self.o_s, self.o_rgb, self.o_material = oi[:, 0], oi[:, 1:4], oi[:, 4].astype(int)
+        self.o_ks, self.o_kd, self.o_bias = oi[:, 5], oi[:, 6], oi[:, 7]
+        self.o_lod_ref, self.o_lod_lo, self.o_lod_hi = oi[:, 8], oi[:, 9], oi[:, 10]
+        self.o_order = oi[:, 11] - 0.5          # just before the next quad of its object
+
+    def visible(self, offset: float, cam_d: float, cam_h: float, d_shift: float = 0.0,
+                near_m: float = -8.0, far_m: float = 170.0) -> np.ndarray:
+        """Indices of the faces the camera can see with the shapes moved ``offset`` along
+        the road (and ``d_shift`` across it)."""
+        f, p = self.face, self.plane
+        sp = p + offset
+        dp = p + d_shift
+        facing = np.select([f == BACK, f == FRONT, f == LEFT, f == RIGHT, f == TOP,
+                            f == BOTTOM], [sp > 0.0, sp < 0.0, cam_d < dp, cam_d > dp,
+                                           cam_h > p, cam_h < p], default=True)
+        ref = self.lod_ref + offset
+        return np.nonzero(facing & (self.s_max + offset > near_m) & (self.s_min + offset
+                                                                    < far_m)
+                          & (ref >= self.lod_lo) & (ref < self.lod_hi))[0]
+
+    def visible_outlines(self, offset: float, near_m: float = 1.0,
+                         far_m: float = 170.0) -> np.ndarray:
+        s = self.o_s + offset
+        ref = self.o_lod_ref + offset
+        return np.nonzero((s > near_m) & (s < far_m) & (ref >= self.o_lod_lo)
+                          & (ref < self.o_lod_hi))[0]
+
+
+@dataclass
+class Placed:
+    """Shapes moved ``offset`` along and ``d_shift`` across the road for this frame."""
+    shapes: Shapes
+    offset: float
+    d_shift: float = 0.0
+
+
+def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
+         cam_h: float, K: np.ndarray, R: np.ndarray, haze=None,
+         horizon_row: float = 0.0) -> tuple[int, int, int, int]:
+    """Fill the visible faces into ``out`` (H, W, 3) float32 and their materials into
+    ``obj`` (H, W) uint8 (below ``horizon_row`` or textured). ``haze = (k, distance_m,
+    rgb)`` fades far faces. Returns the box ``(row0, row1, col0, col1)`` of the textured
+    ones (empty when row1 <= row0)."""
+    H, W = obj.shape
+    cam_d = pose.offset_m
+    verts, rgb, mat, key, order, convex = [], [], [], [], [], []
+    for k, pl in enumerate(placed):
+        sh = pl.shapes
+        i = sh.visible(pl.offset, cam_d, cam_h, pl.d_shift)
+        if len(i):
+            v = sh.verts[i].copy()
+            v[..., 0] += pl.offset
+            v[..., 1] += pl.d_shift
+            verts.append(v)
+            rgb.append(sh.rgb[i])
+            mat.append(sh.material[i])
+            key.append(np.hypot(np.maximum(sh.ks[i] + pl.offset, 0.0),
+                                sh.kd[i] + pl.d_shift - cam_d) + sh.bias[i])
+            order.append(sh.order[i] + 1e6 * k)
+            convex.append(np.ones(len(i), dtype=bool))
+    n_quads = sum(len(v) for v in verts)
+    outlines = []
+    for k, pl in enumerate(placed):
+        sh = pl.shapes
+        j = sh.visible_outlines(pl.offset)
+        if len(j):
+            v = sh.o_verts[j].copy()
+            v[..., 0] += pl.offset
+            v[..., 1] += pl.d_shift
+            outlines.append((v, sh.o_rgb[j], sh.o_material[j],
+                             np.hypot(sh.o_ks[j] + pl.offset, sh.o_kd[j] + pl.d_shift - cam_d)
+                             + sh.o_bias[j], sh.o_order[j] + 1e6 * k))
+    if not n_quads and not outlines:
+        return 0, 0, 0, 0
+    scale = float(1 << SUBPIXEL_BITS)
+    polys, colours, materials, keys, orders, is_convex, bottoms = [], [], [], [], [], [], []
+    if n_quads:
+        V = np.concatenate(verts)
+        P = _to_camera(V.reshape(-1, 3), pose, cam_h, R).reshape(-1, 4, 3)
+        C = np.concatenate(rgb)
+        M = np.concatenate(mat)
+        KEY = np.concatenate(key)
+        ORD = np.concatenate(order)
+        zc = P[..., 2]
+        front = zc.min(axis=1) >= Z_NEAR_M
+        partial = ~front & (zc.max(axis=1) >= Z_NEAR_M)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = (P @ K.T)[..., :2] / P[..., 2:3]
+        uv = np.nan_to_num(uv, nan=-1e6, posinf=1e6, neginf=-1e6).clip(-1e6, 1e6)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        inside = (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
+        keep = np.nonzero(front & inside & ((hi - lo).prod(axis=1) >= MIN_AREA_PX))[0]
+        if haze is not None:
+            hk, dist, fog = haze
+            kk = (hk * (1.0 - np.exp(-np.maximum(zc.mean(axis=1), 0.0) / dist)))[:, None]
+            C = C + kk * (np.asarray(fog) - C)
+        if len(keep):
+            polys.extend(np.rint(uv[keep] * scale).astype(np.int32))
+            colours.extend(C[keep].tolist())
+            materials.extend(M[keep].tolist())
+            keys.extend(KEY[keep].tolist())
+            orders.extend(ORD[keep].tolist())
+            is_convex.extend([True] * len(keep))
+            bottoms.extend(hi[keep, 1].tolist())
+        for i in np.nonzero(partial)[0]:
+            pts = _clip_near(P[i], K)
+            if pts is None:
+                continue
+            polys.append(np.rint(np.clip(pts, -1e6, 1e6) * scale).astype(np.int32))
+            colours.append(C[i].tolist())
+            materials.append(int(M[i]))
+            keys.append(float(KEY[i]))
+            orders.append(float(ORD[i]))
+            is_convex.append(True)
+            bottoms.append(float(pts[:, 1].max()))
+    for v, c, m, kk_, oo in outlines:
+        n, nv = v.shape[:2]
+        P = _to_camera(v.reshape(-1, 3), pose, cam_h, R).reshape(n, nv, 3)
+        ok = P[..., 2].min(axis=1) >= Z_NEAR_M
+        uv = (P @ K.T)[..., :2] / np.maximum(P[..., 2:3], 1e-6)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        ok &= (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
+        if haze is not None:
+            hk, dist, fog = haze
+            f = (hk * (1.0 - np.exp(-np.maximum(P[..., 2].mean(axis=1), 0.0) / dist)))[:, None]
+            c = c + f * (np.asarray(fog) - c)
+        for i in np.nonzero(ok)[0]:
+            polys.append(np.rint(uv[i] * scale).astype(np.int32))
+            colours.append(c[i].tolist())
+            materials.append(int(m[i]))
+            keys.append(float(kk_[i]))
+            orders.append(float(oo[i]))
+            is_convex.append(False)
+            bottoms.append(float(hi[i, 1]))
+    if not polys:
+        return 0, 0, 0, 0
+    fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
+    tex = [H, 0, W, 0]
+    low_row = horizon_row - 1.0
+    for i in np.lexsort((np.asarray(orders), -np.asarray(keys))).tolist():
+        pts, material = polys[i], materials[i]
+        textured = material in TEXTURED
+        if is_convex[i]:
+            fill(out, pts, colours[i], line8, SUBPIXEL_BITS)
+            if textured or bottoms[i] >= low_row:
+                fill(obj, pts, material, line8, SUBPIXEL_BITS)
+        else:
+            fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
+            if textured or bottoms[i] >= low_row:
+                fillp(obj, [pts], material, line8, SUBPIXEL_BITS)
+        if textured:
+            lo, hi = pts.min(axis=0) >> SUBPIXEL_BITS, pts.max(axis=0) >> SUBPIXEL_BITS
+            tex = [min(tex[0], lo[1]), max(tex[1], hi[1] + 1), min(tex[2], lo[0]),
+                   max(tex[3], hi[0] + 1)]
+    return (max(int(tex[0]), 0), min(int(tex[1]), H), max(int(tex[2]), 0),
+            min(int(tex[3]), W))
+
+
+def _to_camera(V: np.ndarray, pose: RoadPose, cam_h: float, R: np.ndarray) -> np.ndarray:
+    x, z = road_to_ground(V[:, 0], V[:, 1], pose)
+    return np.stack([x, cam_h - V[:, 2], z], axis=1) @ R.T
+
+
+def _clip_near(P: np.ndarray, K: np.ndarray) -> np.ndarray | None:
+    """Sutherland-Hodgman clip of a convex polygon (n, 3, camera frame) to z >= Z_NEAR_M,
+    projected to pixels."""
+    out = []
+    n = len(P)
+    for i in range(n):
+        a, b = P[i], P[(i + 1) % n]
+        ina, inb = a[2] >= Z_NEAR_M, b[2] >= Z_NEAR_M
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (Z_NEAR_M - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    if len(out) < 3:
+        return None
+    Q = np.array(out)
+    q = Q @ K.T
+    return q[:, :2] / q[:, 2:3]
