@@ -32,13 +32,15 @@ DRIVES = {   # as tests/test_calibrate_road.py
 }
 
 
-def cli(*argv) -> float:
+def cli(*argv) -> float | None:
+    """Seconds the command took, None (and a line) when it failed."""
     from lanetorch.cli import main
 
     t = time.perf_counter()
     code = main([str(a) for a in argv])
     if code != 0:
-        raise SystemExit(f"lanetorch {' '.join(map(str, argv))} failed ({code})")
+        print(f"  lanetorch {' '.join(map(str, argv))} failed (exit {code})")
+        return None
     return time.perf_counter() - t
 
 
@@ -71,7 +73,8 @@ def synthetic() -> None:
         scn = SCENARIOS[name]
         cam = dataclasses.replace(scn.camera, **changes)
         frames = [np.ascontiguousarray(f.rgb[..., ::-1]) for f in
-                  render_sequence(scn.replace(camera=cam), 40, seed=3, params=params)]
+                  render_sequence(scn.replace(camera=cam), 40, seed=3, params=params,
+                                  world="plain")]
         r = calibrate_road(frames, RoadCalibrationConfig(lane_width_m=width, dash_period_m=12.0,
                                                          fit_thresholds=False), progress=False)
         c = r.report["camera"]
@@ -81,6 +84,51 @@ def synthetic() -> None:
               f"        {cam.height_m:5.3f} / {c['height_m']:6.4f}"
               f"     {cam.fx:6.1f} / {c['fx_px']:6.1f} / {prior:6.1f}"
               f"   {true_h:6.2f} / {c['horizon_row_px']:6.2f}")
+
+
+def varied(seeds=range(8)) -> None:
+    """The highway variant above in the varied world: the truth from the frames' labels
+    (the world moves the camera per drive), the ego lane's width and dash period given."""
+    from synthetic_data import render_sequence
+    from synthetic_data.scenarios import SCENARIOS
+    from training.road_calibration.calibrate import (
+        RoadCalibrationConfig,
+        RoadCalibrationError,
+        calibrate_road,
+    )
+
+    changes, _, _ = DRIVES["highway"]
+    scn = SCENARIOS["highway"]
+    cam = dataclasses.replace(scn.camera, **changes)
+    print("varied world (40 frames per drive; truth from the labels)")
+    print("  seed  road      horizon px true/found  pitch deg true/found  height m true/found"
+          "  fx px true/found")
+    for seed in seeds:
+        got = list(render_sequence(scn.replace(camera=cam), 40, seed=seed, world="varied"))
+        labels = [f.label for f in got]
+        pitch_rad = float(np.median([lab["camera"]["pitch"] for lab in labels]))
+        pitch = math.degrees(pitch_rad)
+        horizon = cam.cy - cam.fy * math.tan(pitch_rad)
+        height = float(np.median([lab["camera"]["height_m"] for lab in labels]))
+        ego = [m for m in labels[0]["params"]["layout"]["markings"]
+               if m["role"] in ("ego_left", "ego_right") and m["dashed"]]
+        period = ego[0]["dash_m"] + ego[0]["gap_m"] if ego else None
+        kind = labels[0]["params"].get("world", {}).get("kind", "?")
+        cfg = RoadCalibrationConfig(lane_width_m=labels[0]["lane_width_m"],
+                                    dash_period_m=period, fit_thresholds=False)
+        try:
+            r = calibrate_road([np.ascontiguousarray(f.rgb[..., ::-1]) for f in got], cfg,
+                               progress=False)
+        except RoadCalibrationError as exc:
+            print(f"  {seed:4d}  {kind:8s}  failed: {exc}")
+            continue
+        c = r.report["camera"]
+        fx = f"{c['fx_px']:6.0f}" if r.report["focal_length"]["source"] == \
+            "broken-line period" else "     - (no broken ego line)" if period is None \
+            else "     - (not measured)"
+        print(f"  {seed:4d}  {kind:8s}  {horizon:6.1f} / {c['horizon_row_px']:6.1f}"
+              f"         {pitch:6.2f} / {c['pitch_deg']:6.2f}"
+              f"        {height:5.3f} / {c['height_m']:5.3f}       {cam.fx:6.0f} / {fx}")
 
 
 def udacity(out: Path) -> None:
@@ -112,6 +160,7 @@ def udacity(out: Path) -> None:
                           "--out", runs["labels"]),
             "fit": cli("fit", "--data", labdir, "--format", "culane", "--init", "gem-handset",
                        "--out", runs["fit"])}
+    runs = {k: v for k, v in runs.items() if secs[k] is not None}
     recs = {k: records(v, frames) for k, v in runs.items()}
     rows = np.arange(360, 540)
     print(f"Udacity solidWhiteRight.mp4 ({len(frames)} frames; {len(labels)} hand-labelled)")
@@ -158,12 +207,16 @@ def kitti(out: Path) -> None:
         return
     labels = read_labels(root, "kitti-road")
     frames = [read_image(f.image_path) for f in labels]
-    runs = {"self": out / "kitti.json", "labels": out / "kitti_labels.json",
-            "fit": out / "kitti_fit.json"}
+    runs = {"self": out / "kitti.json", "labels-geometry": out / "kitti_labels_geometry.json",
+            "labels": out / "kitti_labels.json", "fit": out / "kitti_fit.json"}
     secs = {"self": cli("calibrate-road", root / "training" / "image_2", "--out", runs["self"]),
+            "labels-geometry": cli("calibrate-road", "--labels", root, "--format",
+                                   "kitti-road", "--geometry-only", "--out",
+                                   runs["labels-geometry"]),
             "labels": cli("calibrate-road", "--labels", root, "--format", "kitti-road",
                           "--out", runs["labels"]),
             "fit": cli("fit", "--data", root, "--format", "kitti-road", "--out", runs["fit"])}
+    runs = {k: v for k, v in runs.items() if secs[k] is not None}
     print("KITTI road (48 separate frames; the published camera height is 1.65 m)")
     for k, path in runs.items():
         scores = []
@@ -173,7 +226,7 @@ def kitti(out: Path) -> None:
         s = kitti_road.summarise(scores)
         cam = json.loads(path.read_text())["camera"]
         horizon = cam["cy"] - cam["fy"] * math.tan(cam["pitch"])
-        print(f"  {k:6s} {secs[k]:5.1f} s: horizon row {horizon:6.1f} px, height "
+        print(f"  {k:15s} {secs[k]:5.1f} s: horizon row {horizon:6.1f} px, height "
               f"{cam['height_m']:.3f} m, fx {cam['fx']:.0f} px; ego-lane F image "
               f"{s['image']['f']:.3f}, bird's-eye {s['bev']['f']:.3f} "
               f"({s['frames_with_lanes']}/48 frames with lanes)")
@@ -182,16 +235,16 @@ def kitti(out: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/calibrate_road", help="folder for the outputs")
-    ap.add_argument("--only", nargs="*", choices=["synthetic", "udacity", "kitti"],
+    ap.add_argument("--only", nargs="*", choices=["synthetic", "varied", "udacity", "kitti"],
                     default=None, help="parts to run (default: all)")
     args = ap.parse_args()
     import torch
     torch.set_num_threads(1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    parts = args.only or ["synthetic", "udacity", "kitti"]
+    parts = args.only or ["synthetic", "varied", "udacity", "kitti"]
     for part in parts:
-        {"synthetic": synthetic, "udacity": lambda: udacity(out),
+        {"synthetic": synthetic, "varied": varied, "udacity": lambda: udacity(out),
          "kitti": lambda: kitti(out)}[part]()
         sys.stdout.flush()
 

@@ -115,6 +115,11 @@ def test_dash_period_of_broken_lines_and_none_for_solid_ones():
     assert found.period_m == pytest.approx(12.0, abs=0.1) and found.peak > 0.5
     solid = [(i, np.full(len(z), 90.0) + rng.normal(0, 4, len(z))) for i in range(6)]
     assert focal.dash_period(z, solid).period_m is None
+    # one long stretch of paint and then none: broken, but no period (every peak of the
+    # autocorrelation below zero; this once failed instead of saying so)
+    once = [(i, np.where(z < 5.0 + 10.0 + i, 90.0, 3.0) + rng.normal(0, 4, len(z)))
+            for i in range(3)]
+    assert focal.dash_period(z, once).period_m is None
 
 
 def test_bonnet_rows_from_where_the_lane_lines_end():
@@ -209,13 +214,16 @@ def test_cli_default_dash_period_is_the_calibrations():
 # -- synthetic drives with a known camera ------------------------------------------------
 
 def _drive(scenario, camera_changes, n, seed, params):
+    """Frames of a drive in the plain world: its camera is the one given, not moved per
+    sequence as the varied world's is (docs/calibrate-road.md has the varied world)."""
     from synthetic_data import render_sequence
     from synthetic_data.scenarios import SCENARIOS
 
     scn = SCENARIOS[scenario]
     cam = dataclasses.replace(scn.camera, **camera_changes)
     frames = [np.ascontiguousarray(f.rgb[..., ::-1])
-              for f in render_sequence(scn.replace(camera=cam), n, seed=seed, params=params)]
+              for f in render_sequence(scn.replace(camera=cam), n, seed=seed, params=params,
+                                       world="plain")]
     return frames, cam
 
 
@@ -440,8 +448,10 @@ def kitti(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("kitti")
     own, labelled = tmp / "kitti.json", tmp / "kitti_labels.json"
     assert main(["calibrate-road", str(root / "training" / "image_2"), "--out", str(own)]) == 0
+    # the fit with labels: the camera from the labelled ego lanes, the same start bands
+    # (docs/calibrate-road.md also has the labels' fitted bands and `lanetorch fit`)
     assert main(["calibrate-road", "--labels", str(root), "--format", "kitti-road",
-                 "--out", str(labelled)]) == 0
+                 "--geometry-only", "--out", str(labelled)]) == 0
     reports = [json.loads(p.with_suffix(".report.json").read_text()) for p in (own, labelled)]
     return own, labelled, reports, read_labels(root, "kitti-road")
 

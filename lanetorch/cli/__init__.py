@@ -58,6 +58,7 @@ DOCS = {
     "calibrate-road": "docs/calibrate-road.md",
 }
 
+
 def command_module(name: str) -> str:
     """The module of sub-command ``name``: ``calibrate-road`` is in
     ``lanetorch.cli.calibrate_road``."""

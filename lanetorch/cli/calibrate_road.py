@@ -119,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
                 sequence = args.sequence
             else:
                 sampled = sample_frames(args.inputs, args.frames, args.topic)
+                for line in sampled.problems:
+                    print(f"warning: {line} (left out)", file=sys.stderr)
                 frames, sources = sampled.frames, sampled.sources
                 sequence = sampled.sequence or args.sequence
         if args.calibration:

@@ -286,7 +286,7 @@ class RoadCalibrator:
         from training.fit import fit
 
         cfg = self.cfg
-        tf = load_frames(cfg.labels, cfg.labels_format, features, cfg.threshold_frames * 2,
+        tf = load_frames(cfg.labels, cfg.labels_format, features, cfg.threshold_frames,
                          lane_width_m=cfg.lane_width_m, progress=self.progress)
         result = fit(start, tf, fc, progress=self.progress)
         scorer = DetectionScorer(start, tf, feature_names(features.thresholds))

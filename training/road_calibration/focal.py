@@ -176,6 +176,8 @@ def dash_period(z: np.ndarray, profiles: list, frames: set[int] | None = None) -
     # a periodic profile correlates at every multiple of its period: the period is the
     # first peak nearly as high as the highest
     top = max(seg[j] for j in peaks)
+    if top < MIN_PEAK:
+        return DashPeriod(None, float(top), used_lanes, len(used_frames), lags, r)
     i = min(j for j in peaks if seg[j] >= HARMONIC_SHARE * top)
     a, b, c = seg[i - 1], seg[i], seg[i + 1]
     shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) < 0 else 0.0

@@ -10,7 +10,9 @@ import cv2
 import numpy as np
 
 from lanetorch.errors import InputError
-from lanetorch.io.frames import check_frame, list_inputs, read_image, video_info
+from lanetorch.io.frames import check_frame, read_image, video_info
+from lanetorch.io.image_files import opencv_path
+from lanetorch.io.inputs import collect_inputs
 
 # videos with more than this many frames per frame kept are read by seeking
 SEEK_STRIDE = 30
@@ -18,11 +20,13 @@ SEEK_STRIDE = 30
 
 @dataclass
 class Sampled:
-    """Frames in input order, where each came from, and whether they are one drive
-    (frames of videos or bags, in order) or separate photos (images)."""
+    """Frames in input order, where each came from, whether they are one drive (frames of
+    videos or bags, in order) or separate photos (images), and one line per input that
+    could not be used (the others are)."""
     frames: list[np.ndarray]
     sources: list[str]
     sequence: bool
+    problems: list[str]
 
 
 def _pick(count: int, share: int) -> np.ndarray:
@@ -33,8 +37,8 @@ def _pick(count: int, share: int) -> np.ndarray:
 
 
 def _video_frames(path: Path, share: int) -> tuple[list[np.ndarray], list[str]]:
-    count, _ = video_info(path)
-    cap = cv2.VideoCapture(str(path))
+    count, _ = video_info(opencv_path(path))
+    cap = cv2.VideoCapture(opencv_path(path))
     if not cap.isOpened():
         raise InputError(f"{path}: cannot open video (corrupt or unsupported codec)")
     frames, sources = [], []
@@ -92,35 +96,47 @@ def _bag_frames(path: Path, share: int, topic: str) -> tuple[list[np.ndarray], l
 
 def sample_frames(inputs: list[str | Path], max_frames: int,
                   topic: str = "camera/image_raw") -> Sampled:
-    """Up to ``max_frames`` frames of ``inputs``, shared out by the inputs' frame counts."""
-    items = list_inputs(inputs)
-    if not items:
-        raise InputError("no inputs given")
-    counts = []
-    for kind, path in items:
-        if kind == "video":
-            n, _ = video_info(path)
-            counts.append(n or max_frames)
-        elif kind == "bag":
-            from lanetorch.io.rosbag import BagImages
-            counts.append(len(BagImages(path, topic)))
-        else:
-            counts.append(1)
+    """Up to ``max_frames`` frames of ``inputs``, shared out by the inputs' frame counts.
+    An input that cannot be read is left out with a line in ``problems``;
+    :class:`InputError` when none can."""
+    items, problems = collect_inputs(inputs)
+    counts, usable = [], []
+    for item in items:
+        try:
+            if item.kind == "video":
+                n, _ = video_info(opencv_path(item.path))
+                counts.append(n or max_frames)
+            elif item.kind == "bag":
+                from lanetorch.io.rosbag import BagImages
+                counts.append(len(BagImages(item.path, topic)))
+            else:
+                counts.append(1)
+            usable.append(item)
+        except InputError as exc:
+            problems.append(str(exc))
     total = sum(counts)
-    images = [i for i, (kind, _) in enumerate(items) if kind == "image"]
+    images = [i for i, item in enumerate(usable) if item.kind == "image"]
     keep_images = set(np.asarray(images)[_pick(len(images), max_frames * len(images) // total
                                                 or 1)].tolist()) if images else set()
     frames, sources = [], []
-    for i, ((kind, path), n) in enumerate(zip(items, counts, strict=True)):
-        if kind == "image":
-            if i in keep_images:
-                frames.append(read_image(path))
-                sources.append(str(path))
+    for i, (item, n) in enumerate(zip(usable, counts, strict=True)):
+        try:
+            if item.kind == "image":
+                if i in keep_images:
+                    frames.append(read_image(item.path))
+                    sources.append(str(item.path))
+                continue
+            share = max(1, int(round(max_frames * n / total)))
+            got = _video_frames(item.path, share) if item.kind == "video" else \
+                _bag_frames(item.path, share, topic)
+        except InputError as exc:
+            problems.append(str(exc))
             continue
-        share = max(1, int(round(max_frames * n / total)))
-        got = _video_frames(path, share) if kind == "video" else \
-            _bag_frames(path, share, topic)
         frames += got[0]
         sources += got[1]
-    sequence = all(kind != "image" for kind, _ in items)
-    return Sampled(frames, sources, sequence)
+    if not frames:
+        raise InputError(problems[0] if len(problems) == 1 else
+                         "no input could be read: " + "; ".join(problems) if problems else
+                         "no inputs given")
+    sequence = all(item.kind != "image" for item in usable)
+    return Sampled(frames, sources, sequence, problems)
