@@ -34,3 +34,19 @@ def test_kitti_camera_sees_no_bonnet():
 def test_too_few_frames_find_nothing():
     frames = _frames("culane", "06030819_0755", pattern="*.jpg")[:3]
     assert np.all(bonnet_top_rows(frames) == 590)
+
+
+def test_smooth_asphalt_of_a_video_is_not_a_bonnet():
+    # a dash-cam video without a bonnet in view: its smooth asphalt hardly changes over
+    # the frames, but no plausible bonnet outline holds the centre column
+    cap = cv2.VideoCapture(str(shared_path("udacity", "p1_videos", "solidWhiteRight.mp4")))
+    frames, i = [], 0
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        if i % 10 == 0:
+            frames.append(frame)
+        i += 1
+    assert len(frames) > 10
+    assert np.all(bonnet_top_rows(frames) == frames[0].shape[0])
