@@ -42,6 +42,8 @@ import reference_opencv  # noqa: E402
 
 SNOW = HERE.parent.parent / "shared" / "data" / "mp1" / "frames" / "test_snow.png"
 THREADS = 2
+# the default inference path must stay this many times as fast as the plain OpenCV one
+TARGET_RATIO = 1.5
 CONTESTANTS = ("reference", "lanetorch_opencv", "lanetorch_torch")
 OPS = ("reference_ops", "opencv_ops", "torch_ops")
 
@@ -206,8 +208,8 @@ def main(argv=None) -> int:
                 print(f"peak memory {n:20s} +{pk['peak_extra_mib']:.1f} MiB building and running "
                       f"(process peak {pk['peak_rss_mib']:.0f} MiB incl. torch import)")
         result["peak_memory"] = peaks
-    ok = ratios["lanetorch_opencv / reference"] >= 1.0
-    print(f"target lanetorch (opencv backend) >= reference: "
+    ok = ratios["lanetorch_opencv / reference"] >= TARGET_RATIO
+    print(f"target lanetorch (opencv backend) >= {TARGET_RATIO}x the reference: "
           f"{'MET' if ok else 'NOT MET'} ({ratios['lanetorch_opencv / reference']:.2f})")
     if a.json:
         Path(a.json).write_text(json.dumps(result, indent=2) + "\n")
