@@ -43,6 +43,7 @@ BAGS = DATA / "mp1" / "bag_frames"
 TUSIMPLE = DATA / "tusimple_lanenet"
 CULANE = DATA / "culane" / "06030819_0755"
 BANDS = "gradient,marking,edge,marking_s"
+README_BAG_FRAMES = ("0011_100", "0011_350", "0056_150", "0056_500")
 # a new camera from a few labelled frames: its geometry from the labels, the bands of the
 # synthetic-only preset refined by the lanes they find (docs/fitting.md)
 NEW_CAMERA = ["--init", "highway", "--bands", BANDS, "--threshold-fit", "detection"]
@@ -159,8 +160,13 @@ def bag_rows(out: Path, pictures: Path | None) -> list[dict]:
             rows.append({"set": name, "checkpoint": preset, "found": found, "frames": total})
             if pictures is not None and preset in ("highway", "snow-fitted"):
                 sheet = "bag_frames.jpg" if preset == "highway" else "snow_frames.jpg"
-                contact_sheet(sorted((out / tag / "annotated").rglob("*.png")),
-                              pictures / sheet)
+                annotated = sorted((out / tag / "annotated").rglob("*.png"))
+                contact_sheet(annotated, pictures / sheet)
+                if preset == "highway":
+                    # the README's four: two frames of each drive
+                    four = [p for p in annotated if p.stem in README_BAG_FRAMES]
+                    contact_sheet(four, pictures / "readme_bag_frames.jpg", columns=2,
+                                  width=620)
     return rows
 
 
