@@ -151,17 +151,23 @@ def bag_rows(out: Path, pictures: Path | None) -> list[dict]:
                         key=lambda p: (p.stem.split("_")[0], int(p.stem.split("_")[1])))
     snow = sorted(BAGS.glob("0484_*.png"), key=lambda p: int(p.stem.split("_")[1]))
     for name, images, presets in (("bags 0011/0056", kitti_bags, ("highway", "kitti")),
-                                  ("snowfall bag 0484", snow, ("snow", "snow-fitted"))):
+                                  ("snowfall bag 0484", snow, ("highway", "snow", "snow-fitted"))):
         for preset in presets:
             tag = f"{name.split()[-1].replace('/', '_')}_{preset}"
             pred = detect(links(images, out / f"bag_{name.split()[-1].replace('/', '_')}"),
                           ["--preset", preset], out / tag)
             found, total = lanes_found(pred)
             rows.append({"set": name, "checkpoint": preset, "found": found, "frames": total})
-            if pictures is not None and preset in ("highway", "snow-fitted"):
-                sheet = "bag_frames.jpg" if preset == "highway" else "snow_frames.jpg"
-                annotated = sorted((out / tag / "annotated").rglob("*.png"))
-                contact_sheet(annotated, pictures / sheet)
+            if pictures is None or preset == "kitti":
+                continue
+            annotated = sorted((out / tag / "annotated").rglob("*.png"),
+                               key=lambda p: (p.stem.split("_")[0], int(p.stem.split("_")[1])))
+            if name.endswith("0484"):
+                if preset == "highway":     # docs/snow.md: what the KITTI camera's preset sees
+                    contact_sheet(annotated, pictures / "snow_bag_0484.jpg", columns=2,
+                                  width=620)
+            else:
+                contact_sheet(annotated, pictures / "bag_frames.jpg")
                 if preset == "highway":
                     # the README's four: two frames of each drive
                     four = [p for p in annotated if p.stem in README_BAG_FRAMES]
