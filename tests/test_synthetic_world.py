@@ -250,3 +250,20 @@ def test_varied_frames_are_deterministic_across_processes(tmp_path):
         assert (one / name).read_bytes() == (two / name).read_bytes()
     meta = json.loads((one / "dataset.json").read_text())
     assert meta["generator"]["world"] == "varied" and meta["generator_version"] == 2
+
+
+def test_synth_command_renders_the_world_asked_for(tmp_path, capsys):
+    from lanetorch.cli import main
+
+    assert main(["synth", "--frames", "1", "--seed", "3", "--world", "plain", "--no-progress",
+                 "--out", str(tmp_path / "plain")]) == 0
+    assert main(["synth", "--frames", "1", "--seed", "3", "--no-progress",
+                 "--out", str(tmp_path / "varied")]) == 0
+    plain = cv2.imread(str(tmp_path / "plain" / "frames" / "000000.png"))
+    varied = cv2.imread(str(tmp_path / "varied" / "frames" / "000000.png"))
+    expected = next(iter(render_sequence("highway", n_frames=1, seed=3, world="plain")))
+    assert np.array_equal(plain[..., ::-1], expected.rgb)      # the plain world's frame
+    assert not np.array_equal(plain, varied)                   # not the default world's
+    assert main(["synth", "--scenario", "gem", "--world", "varied", "--frames", "1",
+                 "--out", str(tmp_path / "gem")]) == 2
+    assert "only the plain world" in capsys.readouterr().err

@@ -29,6 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma list of name[:strength], e.g. snow,shadow:0.7; names: "
                         "shadow, bright, dim, worn, vehicles, snow, rain, gaussian_noise, "
                         "salt_pepper, motion_blur (default: none, a clear day)")
+    p.add_argument("--world", choices=("varied", "plain"), default=None,
+                   help="varied: real roads' variety (urban roads with kerbs, parked cars, "
+                   "shadows, worn paint, exposure, compression; highway's default); plain: "
+                   "the clean road with perfect paint (gem's only world)")
     p.add_argument("--video", action="store_true", help="also write video.mp4 (mp4v)")
     p.add_argument("--bag", action="store_true",
                    help="also write camera.bag (ROS1, sensor_msgs/Image bgr8 on "
@@ -54,11 +58,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from lanetorch.io.atomic import prepare_output_folder
 
+    if args.world == "varied" and args.scenario == "gem":
+        print("lanetorch synth: --world varied: the gem scenario has only the plain world "
+              "(the simulator's look)", file=sys.stderr)
+        return 2
     prepare_output_folder(args.out)
     try:
         out = write_dataset(args.out, args.scenario, args.frames, args.seed,
                             conditions=conditions, video=args.video, bag=args.bag,
-                            progress=not args.no_progress, workers=max(1, args.workers))
+                            progress=not args.no_progress, workers=max(1, args.workers),
+                            world=args.world)
     except (OSError, InputError) as exc:
         print(f"lanetorch synth: {args.out}: {exc}", file=sys.stderr)
         return 1
