@@ -191,6 +191,12 @@ class LineFitParams:
     # a lane base this close to the camera's centre line is not a lane line (the arrows
     # painted in the middle of the lane the car is on); 0: off
     centre_clear_m: float = field(default=0.0, metadata=bounds(0.0, 3.0))
+    # of the candidate pairs that pass the checks, a fresh search keeps the one whose width
+    # is nearest the expected lane width (infer_width_m, else the middle of lane_width_m),
+    # each step further out from the nearest pair costing this many metres of mismatch:
+    # a kerb or a tram rail that makes a passable but too narrow or too wide lane loses to
+    # the lane line beyond it. 0: the first pair that passes, nearest the centre
+    pair_rank_cost_m: float = field(default=0.0, metadata=bounds(0.0, 10.0))
 
 
 @dataclass

@@ -181,7 +181,8 @@ class _Judge:
 # along the road are dropped (0 keeps raised pavement markers, 1 m keeps only long paint),
 # and how significant a histogram peak must be to start a lane
 HEAD_OPTIONS = {"bev_min_length_m": (0.0, 0.25, 0.5, 1.0),
-                "base_peak_share": (0.05, 0.1, 0.2, 0.5)}
+                "base_peak_share": (0.05, 0.1, 0.2, 0.5),
+                "pair_rank_cost_m": (0.0, 0.25, 0.5, 1.0)}
 
 
 def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],

@@ -184,14 +184,15 @@ def _nearest_peaks(hist: np.ndarray, centre: int, side: int, min_share: float,
     and at least ``min_gap`` columns apart (a plateau is one peak), not within ``clear``
     columns of the centre; [] if the side is empty."""
     part = hist[:centre][::-1] if side < 0 else hist[centre:]
-    part = part.copy()
-    part[:clear] = 0.0
-    if len(part) == 0 or part.max() <= 0:
+    if len(part) <= clear or part[clear:].max() <= 0:
         return []
-    floor = min_share * part.max()
+    # peaks are found on the whole side and those within ``clear`` dropped after: zeroing
+    # the cleared columns first would leave the cut tail of a peak inside them as a peak
+    floor = min_share * part[clear:].max()
     left = np.concatenate([[-1.0], part[:-1]])
     right = np.concatenate([part[1:], [-1.0]])
     peaks = np.flatnonzero((part >= floor) & (part >= left) & (part >= right))
+    peaks = peaks[peaks >= clear]
     out: list[int] = []
     for i in peaks.tolist():
         if out and i - out[-1] < min_gap:

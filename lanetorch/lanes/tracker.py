@@ -112,7 +112,8 @@ class LaneTracker:
 
     def _fresh_search(self, binary: np.ndarray) -> tuple[LineFit, str]:
         """Sliding windows from the histogram's candidate bases, nearest pairs first; the
-        first pair that passes the checks, else the nearest pair's fit and reason."""
+        first pair that passes the checks (with ``pair_rank_cost_m``: the passing pair of
+        the best :meth:`_pair_cost`), else the nearest pair's fit and reason."""
         p = self.params
         # two lanes closer than 3/4 of the narrowest plausible lane are one marking
         min_sep = 0.75 * p.lane_width_m[0] / self.mpp[0]
@@ -124,19 +125,34 @@ class LaneTracker:
                        key=lambda ij: (ij[0] + ij[1], ij))
         pixels = lane_pixels(binary)
         first = None
+        passing = []
         for i, j in pairs:
             fit = sliding_window_fit(binary, p, min_sep, (lefts[i], rights[j]), pixels,
                                      self.width_slope_px)
             reason = self._check(fit)
             if not reason:
-                return fit, ""
+                if p.pair_rank_cost_m <= 0:
+                    return fit, ""
+                passing.append((self._pair_cost(fit, i + j), len(passing), fit))
             if first is None:
                 first = (fit, reason)
+        if passing:
+            return min(passing)[2], ""
         if p.infer_width_m > 0:
             inferred = self._infer_other_side(first[0])
             if inferred is not None:
                 return inferred, ""
         return first
+
+    def _pair_cost(self, fit: LineFit, rank: int) -> float:
+        """Metres: how far the pair's width, a quarter of the view up from its bottom (near
+        the car, where the pose errs least), is from the expected lane width, plus
+        ``pair_rank_cost_m`` per step ``rank`` out from the nearest pair of bases."""
+        p = self.params
+        expected = p.infer_width_m if p.infer_width_m > 0 else 0.5 * sum(p.lane_width_m)
+        y = np.array([0.75 * self.bev_size[1]])
+        width = measure.lane_width_m(fit.left.coeffs, fit.right.coeffs, y, self.mpp[0])[0]
+        return float(abs(width - expected) + p.pair_rank_cost_m * rank)
 
     def _infer_other_side(self, fit: LineFit) -> LineFit | None:
         """``fit`` with its missing or implausible lane replaced by one ``infer_width_m``

@@ -1,0 +1,97 @@
+"""The lane head's real-road switches (``training.handset.real_road_head``) on drawn
+bird's-eye binaries of the KITTI presets' geometry: 400x482 px at 3 cm x 5 cm, the
+camera's centre line at column 200. Each test draws what a real road has and a
+synthetic one lacks (a tram rail or kerb beside the paint, a lane bounded by a kerb
+without paint, an arrow in the lane) and checks the lane the head reports."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from lanetorch.lanes.tracker import LaneTracker
+from training.handset import real_road_head
+
+BEV = (400, 482)
+MPP = (0.03, 0.05)
+HEIGHT_M = 1.65
+
+
+def _binary(*lines_m: float, dashed: tuple[float, ...] = ()) -> np.ndarray:
+    """Solid 12 cm stripes along the road at these lateral positions (m, + right);
+    ``dashed``: 3 m dashes with 6 m gaps."""
+    img = np.zeros(BEV[::-1], np.uint8)
+    for x_m in lines_m:
+        x = int(round(BEV[0] / 2 + x_m / MPP[0]))
+        cv2.line(img, (x, 0), (x, BEV[1] - 1), 1, 4)
+    for x_m in dashed:
+        x = int(round(BEV[0] / 2 + x_m / MPP[0]))
+        for y in range(BEV[1] - 1, 0, -180):
+            cv2.line(img, (x, y), (x, max(0, y - 60)), 1, 4)
+    return img
+
+
+def _track(binary: np.ndarray, **changes):
+    tracker = LaneTracker(real_road_head(**changes), BEV, MPP, HEIGHT_M)
+    return tracker.update(binary)
+
+
+def _x_bottom_m(coeffs: np.ndarray) -> float:
+    return (np.polyval(coeffs, BEV[1]) - BEV[0] / 2) * MPP[0]
+
+
+def test_a_rail_inside_the_lane_loses_to_the_line_of_the_expected_width():
+    # a tram rail 0.45 m right of the camera and the lane line at 1.65 m: the nearest pair
+    # (2.3 m) passes the checks, but a lane of about 3.3 m is what the road has
+    road = _binary(-1.85, 0.45, 1.65)
+    nearest = _track(road, pair_rank_cost_m=0.0)
+    assert nearest.status == "fitted"
+    assert abs(_x_bottom_m(nearest.right) - 0.45) < 0.1
+    expected = _track(road, pair_rank_cost_m=0.25)
+    assert expected.status == "fitted"
+    assert abs(_x_bottom_m(expected.left) + 1.85) < 0.1
+    assert abs(_x_bottom_m(expected.right) - 1.65) < 0.1
+
+
+def test_the_nearest_pair_wins_when_its_width_is_as_plausible():
+    # a second line one lane further out: the ego lane (3.3 m) is kept, not the 6.9 m pair
+    result = _track(_binary(-1.65, 1.65, 5.25), pair_rank_cost_m=0.25)
+    assert abs(_x_bottom_m(result.right) - 1.65) < 0.1
+
+
+def test_a_lane_bounded_by_an_unpainted_kerb_is_put_at_the_lane_width_and_said_so():
+    road = _binary(-1.65)                  # paint on the left only
+    assert _track(road, infer_width_m=0.0).status == "lost"
+    result = _track(road, infer_width_m=3.3)
+    assert result.status == "fitted" and result.inferred == "right"
+    assert abs(_x_bottom_m(result.right) - 1.65) < 0.1
+
+
+def test_an_arrow_on_the_centre_line_is_not_a_lane_base():
+    # an arrow painted 0.2 m right of the camera's centre line, one candidate per side
+    road = _binary(-1.65, 0.2, 1.65)
+    head = dict(base_candidates=1, infer_width_m=0.0)
+    assert _track(road, centre_clear_m=0.0, **head).status == "lost"
+    result = _track(road, centre_clear_m=0.4, **head)
+    assert result.status == "fitted"
+    assert abs(_x_bottom_m(result.right) - 1.65) < 0.1
+
+
+def test_a_kerb_beside_the_paint_is_the_second_candidate_not_the_only_one():
+    # a kerb 0.5 m left of the camera makes a 2.15 m lane with the right line, too narrow;
+    # the next left candidate, the paint at 1.65 m, makes the lane
+    road = _binary(-0.5, -1.65, 1.65)
+    head = dict(infer_width_m=0.0, pair_rank_cost_m=0.0)
+    one = _track(road, base_candidates=1, **head)
+    assert one.status == "lost" and "lane width" in one.reason
+    three = _track(road, base_candidates=3, **head)
+    assert three.status == "fitted"
+    assert abs(_x_bottom_m(three.left) + 1.65) < 0.1
+
+
+def test_pair_rank_cost_is_a_checkpoint_field_off_by_default():
+    from lanetorch.checkpoint import LineFitParams
+    assert LineFitParams().pair_rank_cost_m == 0.0
+    assert "pair_rank_cost_m" in {f.name for f in dataclasses.fields(LineFitParams)}
