@@ -2,6 +2,7 @@
 and the real-label fits scored on frames they were not fitted on.
 
     .venv/bin/python benchmarks/bench_eval.py [--out DIR] [--json OUT] [--pictures DIR]
+        [--only kitti,bags,tusimple,culane]
 
 Runs ``lanetorch detect`` / ``lanetorch eval`` / ``lanetorch fit`` exactly as a user would:
 
@@ -241,7 +242,19 @@ def main(argv=None) -> int:
     p.add_argument("--json", help="also write the figures here")
     p.add_argument("--pictures", help="write the bag frames' contact sheets to this folder "
                    "(docs/images for the README's)")
+    p.add_argument("--only", help="comma-separated sets to run, of kitti, bags, tusimple, "
+                   "culane (default: all)")
     a = p.parse_args(argv)
+    sets = {"kitti": "KITTI road", "bags": "bag frames", "tusimple": "TuSimple",
+            "culane": "CULane"}
+    only = None
+    if a.only:
+        only = {s.strip() for s in a.only.split(",") if s.strip()}
+        unknown = only - set(sets)
+        if unknown:
+            p.error(f"--only: unknown set(s) {', '.join(sorted(unknown))}; "
+                    f"choose of {', '.join(sets)}")
+        only = {sets[s] for s in only}
 
     import torch
     torch.set_num_threads(2)
@@ -253,6 +266,8 @@ def main(argv=None) -> int:
                              ("bag frames", BAGS, None),
                              ("TuSimple", TUSIMPLE, tusimple_rows),
                              ("CULane", CULANE, culane_rows)):
+        if only is not None and name not in only:
+            continue
         if not root.exists():
             print(f"{name}: {root} absent, skipped")
             continue
