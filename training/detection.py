@@ -8,8 +8,22 @@ of a fit scores settings by detection itself: for each fit frame, the hard-mode 
 its precomputed features, the region of interest and the opening, the warp, the
 bird's-eye length filter and a fresh lane tracker, exactly as inference runs them; the
 score is the share of the labelled ego-lane points, within the bird's-eye range, that a
-found lane passes within ``tol_m`` of (0 for a frame without lanes). A coordinate search
+found lane passes within a tolerance of (0 for a frame without lanes). A coordinate search
 then switches bands on and off and moves their edges while the score improves.
+
+The tolerance is in metres on the road (``tol_m``), or, with ``tol_px``, in image pixels
+at each labelled row, widened by ``1 / cos`` of the labelled lane's slant as TuSimple's
+accuracy does (:mod:`lanetorch.evaluation.tusimple`): the lanes are then judged where
+they are drawn and scored, in the image. The two differ in where they are strict: 0.3 m
+is about 90 px at 2.5 m from a TuSimple camera and 9 px at 25 m, so the metric tolerance
+forgives the near rows, which are half the image, and a fit by it can leave every lane
+20-30 px off at the bottom of the frame.
+
+With ``pitch_jitter_rad`` each fit frame is also scored seen through the camera pitched
+that much up and down: other frames of the same camera see the road a little differently
+(the road's slope, the car pitching: on TuSimple's six frames the vanishing row moves by
+30 px, 2 degrees), and settings chosen on a few frames through one exact pose would
+otherwise learn that pose's accidents.
 """
 
 from __future__ import annotations
@@ -17,23 +31,43 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 
-from lanetorch.checkpoint import Band, Checkpoint
+from lanetorch.checkpoint import Band, Checkpoint, from_camera
+from lanetorch.evaluation.tusimple import lane_angle_rad, sample_lane, scaled_threshold_px
 from lanetorch.geometry.camera import image_points_to_bev
 from lanetorch.lanes.tracker import LaneTracker
+from lanetorch.output.records import lane_image_points
 from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
 from lanetorch.threshold.roi import roi_mask_u8
 
 TOL_M = 0.3
+# half a prediction's row step: a label row this close to a predicted lane's end is covered
+# (as lanetorch.evaluation.evaluate.PRED_REACH_PX)
+_REACH_PX = 5.0
+
+
+def image_tolerance_px(image_width_px: float) -> float:
+    """TuSimple's 20 px at 1280 px, scaled to ``image_width_px``: the ``tol_px`` that
+    scores a fit frame as the benchmarks score a frame."""
+    return scaled_threshold_px(image_width_px)
 
 
 @dataclass
 class _Frame:
     planes: dict[str, np.ndarray]          # uint8 (H, W) per feature plane
     ego_bev: list[np.ndarray] | None       # (N, 2) bird's-eye (u, v) of each ego lane
+    # image (x, y) of each ego lane's labelled points inside the bird's-eye range, and the
+    # slant-widened tolerance of each (image scoring)
+    ego_img: list[np.ndarray] | None = None
+    tol_img: list[float] | None = None
+    # the geometry this frame is seen through: image_to_bev (3, 3) and what
+    # lane_image_points needs (image_size, bev_size, bev_to_image)
+    H: np.ndarray | None = None
+    view: object = None
     cache_key: tuple | None = None         # the thresholds the cached bird's-eye is of
     cache: np.ndarray | None = None
 
@@ -54,32 +88,52 @@ class DetectionScorer:
         names: the feature planes' names (:func:`training.features.feature_names`).
     """
 
-    def __init__(self, ckpt: Checkpoint, frames, names: list[str], tol_m: float = TOL_M):
-        self.ckpt, self.tol_m = ckpt, tol_m
-        w, h = ckpt.image_size
-        wb, hb = ckpt.bev_size
+    def __init__(self, ckpt: Checkpoint, frames, names: list[str], tol_m: float = TOL_M,
+                 tol_px: float | None = None, pitch_jitter_rad: float = 0.0):
+        self.ckpt, self.tol_m, self.tol_px = ckpt, tol_m, tol_px
         # the opening and blob removal act on the whole frame, so the region is too
         self.roi = roi_mask_u8(ckpt.image_size, ckpt.roi)
         self.H = np.asarray(ckpt.image_to_bev, np.float64)
         self.len_px = bev_length_px(ckpt)
+        views = [(self.H, ckpt)]
+        if pitch_jitter_rad > 0 and ckpt.camera:
+            cam = dict(ckpt.camera)
+            z_near = cam.pop("z_near_m")
+            for d in (-pitch_jitter_rad, pitch_jitter_rad):
+                v = from_camera(ckpt.name, ckpt.image_size, ckpt.bev_size,
+                                ckpt.metres_per_pixel, z_near, dict(cam, pitch=cam["pitch"] + d))
+                views.append((np.asarray(v.image_to_bev, np.float64), v))
         self.frames: list[_Frame] = []
         for f in frames:
             planes = {n: f.features[i].numpy() for i, n in enumerate(names)}
-            ego = None
-            if f.ego is not None:
-                ego = []
-                for pts in f.ego:
-                    uv = image_points_to_bev(self.H, pts)
-                    keep = np.isfinite(uv).all(1) & (uv[:, 1] >= 0) & (uv[:, 1] <= hb - 1) \
-                        & (uv[:, 0] >= 0) & (uv[:, 0] <= wb - 1)
-                    ego.append(uv[keep])
-                if min(len(e) for e in ego) < 2:
-                    ego = None
-            self.frames.append(_Frame(planes, ego))
+            for H, v in views:
+                self.frames.append(self._frame(f, planes, H, v))
         self.scored = [f for f in self.frames if f.ego_bev is not None]
         # the settings set_head starts from
         self.initial = {"bev_min_length_m": ckpt.morphology.bev_min_length_m,
                         **dataclasses.asdict(ckpt.line_fit)}
+
+    def _frame(self, f, planes, H, view) -> _Frame:
+        """One fit frame seen through the homography ``H`` of checkpoint ``view``."""
+        wb, hb = self.ckpt.bev_size
+        tol_px = self.tol_px
+        ego, ego_img, tol_img = None, None, None
+        if f.ego is not None:
+            ego, ego_img, tol_img = [], [], []
+            for pts in f.ego:
+                pts = np.asarray(pts, np.float64).reshape(-1, 2)
+                uv = image_points_to_bev(H, pts)
+                keep = np.isfinite(uv).all(1) & (uv[:, 1] >= 0) & (uv[:, 1] <= hb - 1) \
+                    & (uv[:, 0] >= 0) & (uv[:, 0] <= wb - 1)
+                ego.append(uv[keep])
+                ego_img.append(pts[keep])
+                angle = lane_angle_rad(pts[:, 0], pts[:, 1]) if len(pts) > 1 else 0.0
+                tol_img.append((tol_px or 0.0) / np.cos(angle))
+            if min(len(e) for e in ego) < 2:
+                ego, ego_img, tol_img = None, None, None
+        shape = SimpleNamespace(image_size=view.image_size, bev_size=view.bev_size,
+                                bev_to_image=view.bev_to_image)
+        return _Frame(planes, ego, ego_img, tol_img, H, shape)
 
     def binary(self, frame: _Frame, th) -> np.ndarray:
         """The hard-mode combined binary (H, W) uint8 0/1 of one frame's planes."""
@@ -131,7 +185,7 @@ class DetectionScorer:
         if frame.cache_key != key:
             # the warped binary depends on the thresholds only: head settings reuse it
             wb, hb = self.ckpt.bev_size
-            warped = cv2.warpPerspective(self.binary(frame, th) * np.uint8(255), self.H,
+            warped = cv2.warpPerspective(self.binary(frame, th) * np.uint8(255), frame.H,
                                          (wb, hb), flags=cv2.INTER_LINEAR,
                                          borderMode=cv2.BORDER_CONSTANT)
             frame.cache_key, frame.cache = key, (warped >= 128).astype(np.uint8)
@@ -145,8 +199,16 @@ class DetectionScorer:
         res = tracker.update(self.bev(frame, th))
         if not res.detected:
             return 0.0
-        mx = ck.metres_per_pixel[0]
         shares = []
+        if self.tol_px:
+            for coeffs, lab, tol in zip((res.left, res.right), frame.ego_img, frame.tol_img,
+                                        strict=True):
+                pred = np.asarray(lane_image_points(coeffs, frame.view),
+                                  np.float64).reshape(-1, 2)
+                xs = sample_lane(pred, lab[:, 1], reach_px=_REACH_PX)
+                shares.append(float(np.mean((xs >= 0) & (np.abs(xs - lab[:, 0]) < tol))))
+            return float(np.mean(shares))
+        mx = ck.metres_per_pixel[0]
         for coeffs, lab in zip((res.left, res.right), frame.ego_bev, strict=True):
             err = np.abs(np.polyval(coeffs, lab[:, 1]) - lab[:, 0]) * mx
             shares.append(float(np.mean(err <= self.tol_m)))

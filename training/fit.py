@@ -72,6 +72,14 @@ class FitConfig:
     # planes the frames carry
     tune_detection: bool = False
     detection_tol_m: float = 0.3
+    # where the detection stage judges a found lane against the labels: "image" (TuSimple's
+    # 20 px per 1280 px of width at each labelled row, widened by the lane's slant: where
+    # lanes are drawn and scored) or "road" (within detection_tol_m on the road plane)
+    detection_score: str = "image"
+    # the detection stage also scores each fit frame through the camera pitched this much
+    # up and down (training.detection.DetectionScorer): real labels only, where the other
+    # frames of the camera see the road at other pitches; synthetic frames share one pose
+    detection_pitch_jitter_rad: float = 0.01
 
 
 @dataclass
@@ -414,9 +422,17 @@ class Fitter:
         """The detection-in-the-loop stage (:mod:`training.detection`) on the fitted
         checkpoint's geometry; its trace goes into ``history['detection']`` and
         ``self.detection_trace``."""
-        from training.detection import DetectionScorer, tune_for_detection
+        from training.detection import DetectionScorer, image_tolerance_px, tune_for_detection
 
-        scorer = DetectionScorer(ckpt, self.frames, self.names, self.cfg.detection_tol_m)
+        if self.cfg.detection_score not in ("image", "road"):
+            raise ValueError(f"detection_score {self.cfg.detection_score!r}: expected "
+                             "'image' or 'road'")
+        tol_px = image_tolerance_px(ckpt.image_size[0]) \
+            if self.cfg.detection_score == "image" else None
+        real = any(f.ego is not None and f.ego_bev is None for f in self.frames)
+        jitter = self.cfg.detection_pitch_jitter_rad if real else 0.0
+        scorer = DetectionScorer(ckpt, self.frames, self.names, self.cfg.detection_tol_m,
+                                 tol_px, jitter)
         planes = set(self.names)
         candidates = tuple(n for n in BAND_RANGES if n in planes and
                            n in self.cfg.candidate_bands)

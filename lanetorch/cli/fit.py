@@ -65,6 +65,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "stage alone from the start's bands (real labels are too coarse for "
                         "pixel losses: a start fitted on synthetic frames, refined by the "
                         "lanes it finds)")
+    p.add_argument("--detection-score", choices=["image", "road"], default="image",
+                   help="how the detection stage judges the lanes it finds against the labels: "
+                        "in the image, within TuSimple's 20 px (per 1280 px of width) at each "
+                        "labelled row (default), or on the road, within 0.3 m")
     p.add_argument("--tune-detection", action="store_true",
                    help="last, switch and move bands while the lanes found on the fit "
                         "frames improve (slower; see docs/fitting.md)")
@@ -178,7 +182,8 @@ def run(args: argparse.Namespace) -> int:
                         fit_thresholds=not args.geometry_only,
                         fit_geometry=not args.thresholds_only,
                         select_bands=args.select_bands, bev_range=args.bev_range,
-                        tune_detection=args.tune_detection)
+                        tune_detection=args.tune_detection,
+                        detection_score=args.detection_score)
         if args.bands:
             names = tuple(n.strip() for n in args.bands.split(",") if n.strip())
             unknown = sorted(set(names) - set(FitConfig().candidate_bands))
