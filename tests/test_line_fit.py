@@ -187,3 +187,22 @@ def test_pitch_tolerant_check_accepts_a_linear_width_change_only():
     assert "not parallel" in sanity_check(widening, plain, BEV, MPP)
     bowed = pair([4e-4, -0.24, 100 + 3.4 / mx])          # bends away and back
     assert "parallel" in sanity_check(bowed, params, BEV, MPP, camera_height_m=1.65)
+
+
+def test_a_pair_of_lines_beside_the_vehicle_is_not_its_lane():
+    """Two plausible, parallel lines both right of the camera's column are the next lane
+    (the ego lanes are the lines either side of the vehicle): refused, so the tracker
+    goes on to the next pair of bases."""
+    from lanetorch.lanes.line_fit import LaneLine, LineFit
+    from lanetorch.lanes.tracker import sanity_check
+
+    params = LineFitParams(lane_width_m=(2.4, 4.8))
+
+    def pair(xl, xr):
+        e = np.empty(0)
+        return LineFit(LaneLine(np.array([0.0, 0.0, xl]), e, e),
+                       LaneLine(np.array([0.0, 0.0, xr]), e, e))
+
+    assert sanity_check(pair(120, 290), params, BEV, MPP) == ""
+    assert sanity_check(pair(210, 380), params, BEV, MPP) == "both lanes right of the vehicle"
+    assert sanity_check(pair(20, 190), params, BEV, MPP) == "both lanes left of the vehicle"

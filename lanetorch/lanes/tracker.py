@@ -53,6 +53,9 @@ def sanity_check(fit: LineFit, params: LineFitParams, bev_size: tuple[int, int],
                  camera_height_m: float | None = None) -> str:
     """Empty string if the pair of fits is plausible, else the reason it is not.
 
+    The vehicle (the view's middle column) must lie between the two lanes at the nearest
+    row.
+
     With ``params.max_pitch_error_rad`` and the camera's height, the width may change
     linearly with distance as a pitch error of up to that much makes it (the width seen
     at distance ``Z`` is ``w / (1 - Z tan(e) / h)``): the width range is then checked on
@@ -61,6 +64,12 @@ def sanity_check(fit: LineFit, params: LineFitParams, bev_size: tuple[int, int],
     if fit.left is None or fit.right is None:
         return "missing lane"
     w, h = bev_size
+    # the ego lanes are the lines either side of the vehicle (the camera's column, the
+    # view's middle): a pair beside it is the next lane's, or a line and a car's edge
+    x_left, x_right = np.polyval(fit.left.coeffs, h), np.polyval(fit.right.coeffs, h)
+    if not x_left < w / 2.0 < x_right:
+        side = "right" if x_left >= w / 2.0 else "left"
+        return f"both lanes {side} of the vehicle"
     ys = np.linspace(0, h, 5)
     widths = measure.lane_width_m(fit.left.coeffs, fit.right.coeffs, ys, metres_per_pixel[0])
     lo, hi = params.lane_width_m
