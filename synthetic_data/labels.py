@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from lanetorch.checkpoint import from_camera
+from lanetorch.geometry.camera import default_dst_points
 from synthetic_data.conditions import Effects
 from synthetic_data.renderer import FrameSpec, Rendered
 from synthetic_data.road import Kerb, Marking, road_normal, road_to_ground
@@ -26,6 +27,24 @@ def camera_record(scn: Scenario, spec: FrameSpec) -> dict[str, float]:
     c = scn.camera
     return {"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "pitch": float(spec.pitch),
             "yaw": float(spec.yaw), "roll": float(spec.roll), "height_m": c.height_m}
+
+
+def bev_geometry(scn: Scenario, ground_to_image: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                        np.ndarray]:
+    """``image_to_bev``, ``src_points`` and ``dst_points`` of
+    :func:`lanetorch.checkpoint.from_camera` for the frame's camera, from the frame's own
+    ground-to-image homography (the renderer made it with the same camera model): the same
+    matrices to rounding (tested), at a tenth of the cost of building a checkpoint."""
+    bev = scn.bev
+    w, h = bev.bev_size
+    mx, my = bev.metres_per_pixel
+    bev_to_ground = np.array([[mx, 0.0, -mx * w / 2.0], [0.0, -my, bev.z_near_m + my * h],
+                              [0.0, 0.0, 1.0]])
+    image_to_bev = np.linalg.inv(ground_to_image @ bev_to_ground)
+    image_to_bev /= image_to_bev[2, 2]
+    dst = default_dst_points(bev.bev_size)
+    p = np.c_[dst, np.ones(len(dst))] @ np.linalg.inv(image_to_bev).T
+    return image_to_bev, p[:, :2] / p[:, 2:3], dst
 
 
 def _samples(length_m: float, coarse: bool) -> np.ndarray:
@@ -216,8 +235,12 @@ def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: i
     """The ``labels.jsonl`` record of frame ``frame``."""
     c, bev = scn.camera, scn.bev
     camera = camera_record(scn, spec)
-    ckpt = from_camera(scn.name, c.image_size, bev.bev_size, bev.metres_per_pixel,
-                       bev.z_near_m, camera)
+    if scn.world == "varied":
+        image_to_bev, src, dst = bev_geometry(scn, r.ground_to_image)
+    else:         # the plain world, exactly as it always was
+        ckpt = from_camera(scn.name, c.image_size, bev.bev_size, bev.metres_per_pixel,
+                           bev.z_near_m, camera)
+        image_to_bev, src, dst = ckpt.image_to_bev, ckpt.src_points, ckpt.dst_points
     lanes = []
     bounds = spec.layout.boundaries
     if scn.world == "varied":
@@ -242,8 +265,8 @@ def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: i
         "scenario": scn.name, "seed": seed, "image_size": list(c.image_size),
         "camera": camera, "bev_size": list(bev.bev_size),
         "metres_per_pixel": list(bev.metres_per_pixel), "z_near_m": bev.z_near_m,
-        "image_to_bev": ckpt.image_to_bev.tolist(), "src_points": ckpt.src_points.tolist(),
-        "dst_points": ckpt.dst_points.tolist(), "lanes": lanes,
+        "image_to_bev": image_to_bev.tolist(), "src_points": src.tolist(),
+        "dst_points": dst.tolist(), "lanes": lanes,
         "lane_width_m": spec.layout.lane_width_m, "ego_offset_m": spec.pose.offset_m,
         "heading_rad": spec.pose.heading_rad, "curvature_radius_m": radius,
         "curvature_inv_m": k, "s_m": spec.pose.s_m,

@@ -100,4 +100,5 @@ def _jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:
                            [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:          # pragma: no cover - OpenCV always encodes a uint8 image
         return rgb
-    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    # (the decoder writes RGB itself: no conversion pass)
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR_RGB)

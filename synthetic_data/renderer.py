@@ -183,15 +183,17 @@ class Renderer:
 
     # ------------------------------------------------------------------ render
     def render(self, spec: FrameSpec) -> Rendered:
-        """Render one frame. Runs on ``self.threads`` intra-op threads (default 1): on a
-        busy machine torch's thread barriers cost more than the parallelism gains; render
-        several sequences in parallel processes instead."""
-        saved = torch.get_num_threads()
+        """Render one frame. Runs on ``self.threads`` intra-op threads (default 1), torch's
+        and OpenCV's: on a busy machine their thread barriers cost more than the
+        parallelism gains; render several sequences in parallel processes instead."""
+        saved, saved_cv = torch.get_num_threads(), cv2.getNumThreads()
         torch.set_num_threads(self.threads)
+        cv2.setNumThreads(self.threads)
         try:
             return self._render(spec)
         finally:
             torch.set_num_threads(saved)
+            cv2.setNumThreads(saved_cv)
 
     def _render(self, spec: FrameSpec) -> Rendered:
         scn = self.scn

@@ -25,7 +25,6 @@ import math
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from synthetic_data.conditions import DEFAULT_EFFECTS, Effects
 from synthetic_data.cross_section import CrossSection
@@ -64,14 +63,15 @@ def lateral_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
 GEOMETRY_STEP = 8     # columns between exact road coordinates (interpolated between)
 
 
-def _interpolate_columns(x: torch.Tensor, width: int, every: int) -> torch.Tensor:
+def _interpolate_columns(x: torch.Tensor, width: int, every: int) -> np.ndarray:
     """(h, n) values at columns 0, GEOMETRY_STEP, ... -> (h, ceil(width / every)) float32
-    values at columns 0, every, 2 every, ... (linear)."""
-    n = x.shape[1]
-    span = (n - 1) * GEOMETRY_STEP
-    out = F.interpolate(x.to(torch.float32)[None], size=span // every + 1, mode="linear",
-                        align_corners=True)[0]
-    return out[:, :(width + every - 1) // every].contiguous()
+    values at columns 0, every, 2 every, ... (linear; OpenCV's affine warp by an exact
+    1 / 8 or 1 / 4 step, a fraction of the cost of torch's 1-D upsampling)."""
+    src = x.to(torch.float32).numpy()
+    m = np.array([[every / GEOMETRY_STEP, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    return cv2.warpAffine(src, m, ((width + every - 1) // every, src.shape[0]),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
 
 
 def lateral_pair(qt: torch.Tensor, qn: torch.Tensor, k: float, e: float | None,
@@ -126,6 +126,14 @@ class VariedRenderer(Renderer):
         self.response = CameraResponse(world.photometric, c.image_size, c.cx, c.cy)
         self.c_white = torch.tensor(look.white)
         self.c_yellow = torch.tensor(look.yellow)
+        self.c_white_f = tuple(float(x) for x in self.c_white)
+        self.c_yellow_f = tuple(float(x) for x in self.c_yellow)
+        cs = self.cs
+        # the id table over both planes' level-0 indices (the raised plane holds no lane)
+        self._ids_both = torch.zeros(cs.raised_offset + cs.n, dtype=torch.uint8)
+        self._ids_both[:cs.n] = cs.ids
+        self._kill_lut = _kill_lut(cs.paint_lut)
+        self._road_plane_range = _road_plane_range(cs, world.layout)
         self.K = camera_matrix(self.scn)
         self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
         self.fine_noise = _fine_noise(self.H + self.pad, self.W + self.pad)
@@ -181,11 +189,13 @@ class VariedRenderer(Renderer):
         horizon_row = c.cy - c.fy * math.tan(spec.pitch)
         sky_rows = self._sky_rows(horizon_row, spec)
         out = self._out          # the float image is kept between frames (no page faults)
-        out[:r0] = sky_rows[:r0, None, :]
+        if r0 > 0:               # (OpenCV's resize repeats a column at half torch's cost)
+            cv2.resize(sky_rows[:r0].numpy()[:, None, :], (W, r0), dst=out[:r0].numpy(),
+                       interpolation=cv2.INTER_NEAREST)
         mask = torch.zeros((H, W), dtype=torch.uint8)
-        alpha_full = ego = None
+        paint_alpha = areas = None
         if r0 < H:
-            alpha_full, ego = self._ground(spec, Hgi, Hig, r0, r1, sky_rows, out, mask)
+            paint_alpha, areas = self._ground(spec, Hgi, Hig, r0, r1, sky_rows, out, mask)
         self._backdrop(spec, Hig, out)
         obj = self._obj
         obj.fill(0)
@@ -195,7 +205,9 @@ class VariedRenderer(Renderer):
             occluded[H - c.hood_rows_px:] = True
         if spec.bridges:
             self._draw_bridges(spec, R, out, occluded)
-        mask.masked_fill_(occluded, 0)
+        mask_np = mask.numpy()
+        cv2.bitwise_and(mask_np, cv2.compare(occluded.numpy().view(np.uint8), 0, cv2.CMP_EQ),
+                        dst=mask_np)
         self._post_conditions(spec, out, horizon_row)
         oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
         img = self.response.apply(out, self._noise(self.world.photometric.noise_sigma)[
@@ -214,17 +226,17 @@ class VariedRenderer(Renderer):
             idx = rng.integers(0, H * W, n)
             img.reshape(-1, 3)[idx] = ((rng.random(n) < 0.5) * 255).astype(np.uint8)[:, None]
         occ = occluded.numpy()
-        if ego is not None:
-            for area in ego.values():
+        if areas is not None:
+            for area in areas.values():
                 area.occluded = occ
-        return Rendered(img, mask.numpy(), occ, None if alpha_full is None else
-                        alpha_full.numpy(), Hgi, ego)
+        return Rendered(img, mask.numpy(), occ, paint_alpha, Hgi, areas)
 
     def _ground(self, spec: FrameSpec, Hgi: np.ndarray, Hig: np.ndarray, r0: int, r1: int,
                 sky_rows: torch.Tensor, out: torch.Tensor, mask: torch.Tensor):
         scn, fxs, cond, world = self.scn, self.fx, spec.conditions, self.world
         c, look = scn.camera, world.look
         pose, layout = spec.pose, spec.layout
+        W = self.W
         v = self.v[r0:]
         Hf = Hig.astype(np.float64)
         w_raw_band = None
@@ -253,12 +265,11 @@ class VariedRenderer(Renderer):
         s_c = arc_only(qt, qn, k)
         cs = self.cs
         # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res
-        di = _interpolate_columns(cs.to_index(d_c), self.W, 1)
-        d1i = None if d1_c is None else _interpolate_columns(cs.to_index(d1_c), self.W, 1)
+        di_np = _interpolate_columns(cs.to_index(d_c), W, 1)
+        di = torch.from_numpy(di_np).clamp_(0.0, cs.n - 1)
         # along the road (dashes, textures, shading) every other column is enough
-        s_half = _interpolate_columns(s_c, self.W, 2)
-        half_d = _interpolate_columns(d_c, self.W, 2)
-        del qt, qn, d_c, d1_c, s_c
+        s_half = torch.from_numpy(_interpolate_columns(s_c, W, 2))
+        half_d = torch.from_numpy(_interpolate_columns(d_c, W, 2))
         rows = np.arange(r0, self.H, dtype=np.float64)
         g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
         z_row = g[1] / np.maximum(g[2], W_MIN)
@@ -275,33 +286,30 @@ class VariedRenderer(Renderer):
         fw.add_(dv.abs_()).clamp_(min=1e-4)
         del dv
         # -- the cross-section: colour, paint and mask values by d (and by d on the raised
-        #    plane where the ray meets it beyond a kerb)
-        lv = _double_columns(cs.level(fw), self.W)
-        base = cs.clamp_index(di)
-        ids = cs.lookup_ids(base)
-        idx = base.add_(lv)
-        raised_any = None
-        if d1i is not None:
-            for kerb in layout.kerbs:
-                kb = float(cs.to_index(kerb.offset_m))
-                raised = (d1i >= kb) if kerb.side > 0 else (d1i <= kb)
-                raised_any = raised if raised_any is None else raised_any.logical_or_(raised)
-            ridx = cs.clamp_index(d1i).add_(lv).add_(cs.raised_offset)
-            idx = torch.where(raised_any, ridx, idx)
-            ids.masked_fill_(raised_any, 0)
+        #    plane where the ray meets it beyond a kerb); one level-0 index per pixel, the
+        #    raised plane's where the ray meets it (its id table holds 0: not a lane)
+        base = di.to(torch.int32)
+        raised = None          # (h, W) uint8, 255 where the ray meets the raised plane
+        if d1_c is not None:
+            d1i = _interpolate_columns(cs.to_index(d1_c), W, 1)
+            raised = cv2.bitwise_not(cv2.inRange(d1i, *self._road_plane_range))
+            ridx = torch.from_numpy(d1i).clamp_(0.0, cs.n - 1).to(torch.int32).numpy()
+            base_np = base.numpy()
+            cv2.copyTo(ridx, raised, base_np)
+            cv2.add(base_np, cs.raised_offset, dst=base_np, mask=raised, dtype=cv2.CV_32S)
             del ridx, d1i
-        del lv
+        ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
+        idx = base.add_(_double_columns(cs.level(fw), W))
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
         s_world = s_half.add_(pose.s_m)
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
         white = cs.lookup(idx, "solid")
-        dash_half = None
+        dash_half = dash = None
         if cs.dash_pattern is not None:
             dash_half = self._dash_coverage(s_world, cs.dash_pattern, ifw_s, fw_s_row)
-            white.addcmul_(cs.lookup(idx, "dash"), _double_columns(dash_half, self.W))
-        paint = {"white": white}
-        if cs.has_yellow:
-            paint["yellow"] = cs.lookup(idx, "yellow")
+            dash = cs.lookup(idx, "dash")
+        yellow = cs.lookup(idx, "yellow") if cs.has_yellow else None
+        del idx
         # -- textures, every other column (the texels are wider than two pixels up close,
         #    and far away the mip level is one up): grain, wear, surface, shadow
         fp = self._footprint_rows(z_row, fw_s_row)
@@ -327,7 +335,7 @@ class VariedRenderer(Renderer):
         if fade_p > 0 or patchy > 0:
             wear = torch.bitwise_right_shift(wp, 8).bitwise_and_(255).to(torch.float32)
             alpha = wear.mul_(-patchy / 255.0).add_(1.0 - fade_p).clamp_(0.0, 1.0)
-        packed = soft = None
+        soft = None
         if snow:
             # snow cover and ruts come from the plain ground texture
             level_rows = torch.from_numpy(self._mip_rows(z_row, fw_s_row))[:, None]
@@ -341,79 +349,97 @@ class VariedRenderer(Renderer):
             alpha = paint_keep if alpha is None else torch.minimum(alpha, paint_keep, out=alpha)
             soft = self.tex.sample(s_tex, half_d, (level_rows + 2).clamp_(
                 max=self.tex.n_levels - 1))
+            del packed, cover
         del wp
         road = None
         if cond.get("shadow") or cond.get("rain"):
-            road = self._road_cover(layout, half_d, fw, raised_any, step=2)
+            road = self._road_cover(layout, half_d, fw, raised, step=2)
             if cond.get("shadow"):
                 self._shadows(spec, s_world, half_d, ifw_s, shade, layout)
             if cond.get("rain"):
                 shade.sub_(road * (fxs.rain_wet_darkening * min(cond["rain"], 1.0)))
-        shade = _double_columns(shade, self.W)
+        hz = self._haze_rows(spec, z_row)
+        if hz is not None and not snow:
+            # (1 - haze) per row, on the half columns before they are doubled
+            shade.mul_(torch.sub(1.0, hz)[:, None])
+        shade = _double_columns(shade, W)
         # the ground's speckle finer than its texels (asphalt aggregate, grass blades):
         # image-space noise, fixed per release, at a random offset per frame
         oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-        shade.addcmul_(shade, self.fine_noise[oy + r0:oy + self.H, ox:ox + self.W],
+        shade.addcmul_(shade, self.fine_noise[oy + r0:oy + self.H, ox:ox + W],
                        value=world.photometric.fine_texture)
         # -- the mask: ids from the table; dashed paint only on the dashes, worn or snowed
-        #    paint not at all; kerbs (and everything else) unaffected
-        #    (the conditions every other column, like the dashes and the wear they test)
-        kind = torch.from_numpy(cv2.LUT(ids.numpy(), cs.paint_lut))
-        gone = None            # solid paint gone, dashed paint gone (uint8, half)
+        #    paint not at all; kerbs (and everything else) unaffected (the conditions every
+        #    other column, like the dashes and the wear they test): the id and the two
+        #    conditions as bits of one byte, through a table
+        ground_mask = mask[r0:].numpy()
+        if alpha is None and dash_half is None:
+            ground_mask[:] = ids.numpy()
+        else:
+            code = np.zeros(dash_half.shape if alpha is None else alpha.shape, np.uint8)
+            if alpha is not None:
+                np.bitwise_and(cv2.compare(alpha.numpy(), fxs.paint_visible_alpha,
+                                           cv2.CMP_LT), _FADED, out=code)
+            if dash_half is not None:
+                gap = cv2.compare(dash_half.numpy(), 0.5, cv2.CMP_LT)
+                np.bitwise_or(code, np.bitwise_and(gap, _IN_GAP, out=gap), out=code)
+            cv2.LUT(cv2.bitwise_or(ids.numpy(), _double_columns_np(code, W)), self._kill_lut,
+                    dst=ground_mask)
+        # -- paint cover (white and yellow never overlap), times the paint left
         if alpha is not None:
-            faded = (alpha < fxs.paint_visible_alpha).to(torch.uint8)
-            gone = (faded, faded if dash_half is None else
-                    faded.bitwise_or((dash_half < 0.5).to(torch.uint8)))
-            alpha = _double_columns(alpha, self.W)
-            for cv in paint.values():
-                cv.mul_(alpha)
-        elif dash_half is not None:
-            gone = (None, (dash_half < 0.5).to(torch.uint8))
-        if gone is not None:
-            solid_gone, dashed_gone = (None if g is None else _double_columns(g, self.W).bool()
-                                       for g in gone)
-            kill = (kind == 2).logical_and_(dashed_gone)
-            if solid_gone is not None:
-                kill.logical_or_((kind == 1).logical_and_(solid_gone))
-            ids.masked_fill_(kill, 0)
-        mask[r0:] = ids
+            alpha_full = _double_columns(alpha, W)
+            white.mul_(alpha_full)
+            if dash is not None:
+                white.addcmul_(dash, _double_columns(dash_half.mul_(alpha), W))
+            if yellow is not None:
+                yellow.mul_(alpha_full)
+            del alpha_full
+        elif dash is not None:
+            white.addcmul_(dash, _double_columns(dash_half, W))
+        del dash
         if snow:
-            road = self._road_cover(layout, _double_columns(half_d, self.W),
-                                    _double_columns(fw, self.W), raised_any)
-        hz = self._haze_rows(spec, z_row)
-        # -- colour, planar: (albedo + paint) * shade (* (1 - haze) + haze colour)
-        colours = {"white": self.c_white, "yellow": self.c_yellow}
-        # a (1 - sum cov) + sum cov * paint colour (the lines never overlap)
-        keep = torch.sub(1.0, paint["white"])
-        if "yellow" in paint:
-            keep.sub_(paint["yellow"])
-        for ch in range(3):
-            a = albedo[ch].mul_(keep)
-            for name, cv in paint.items():
-                a.add_(cv, alpha=float(colours[name][ch]))
+            road = self._road_cover(layout, _double_columns(half_d, W),
+                                    _double_columns(fw, W), raised)
+        # -- colour, planar: (albedo (1 - paint) + paint colour) * shade (* (1 - haze) +
+        #    haze colour), as albedo * K + white colour * W' + yellow colour * Y' with
+        #    W' = white * shade, Y' = yellow * shade, K = shade - W' - Y'
         rgb = out[r0:]
-        # planes composed contiguously, then one interleaving copy into the image
         planes = self._planes[:, :rgb.shape[0]]
+        cw, cy = self.c_white_f, self.c_yellow_f
         if snow:
+            keep = torch.sub(1.0, white)
+            if yellow is not None:
+                keep.sub_(yellow)
             for ch in range(3):
-                torch.mul(albedo[ch], shade, out=planes[ch])
-            rgb.copy_(planes.permute(1, 2, 0))
-            soft = _double_columns_int(soft, self.W)
-            self._snow(spec, soft, _double_columns(half_d, self.W), road, layout, shade, rgb)
+                a = albedo[ch].mul_(keep).add_(white, alpha=cw[ch])
+                if yellow is not None:
+                    a.add_(yellow, alpha=cy[ch])
+                torch.mul(a, shade, out=planes[ch])
+            _merge_planes(planes, rgb)
+            soft = _double_columns(soft, W)
+            self._snow(spec, soft, _double_columns(half_d, W), road, layout, shade, rgb)
             if hz is not None:
                 far = self._fog_colour(spec)
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
         else:
-            if hz is not None:
-                shade.mul_(torch.sub(1.0, hz)[:, None])
-                far = self._fog_colour(spec)
+            wt = white.mul_(shade)
+            kk = torch.sub(shade, wt)
+            yt = None
+            if yellow is not None:
+                yt = yellow.mul_(shade)
+                kk.sub_(yt)
+            far = self._fog_colour(spec) if hz is not None else None
             for ch in range(3):
-                if hz is not None:
-                    torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], shade,
-                                  out=planes[ch])
+                p = planes[ch]
+                if far is not None:
+                    torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], kk, out=p)
                 else:
-                    torch.mul(albedo[ch], shade, out=planes[ch])
-            rgb.copy_(planes.permute(1, 2, 0))
+                    torch.mul(albedo[ch], kk, out=p)
+                p.add_(wt, alpha=cw[ch])
+                if yt is not None:
+                    p.add_(yt, alpha=cy[ch])
+            _merge_planes(planes, rgb)
+        del albedo, white, yellow
         # -- anti-aliased horizon
         gcov = None
         if w_raw_band is not None:
@@ -427,17 +453,13 @@ class VariedRenderer(Renderer):
         left = [b for b in layout.boundaries if b.role == "ego_left"]
         right = [b for b in layout.boundaries if b.role == "ego_right"]
         ti = cs.to_index
-        areas = {"road": _LateralArea(di, raised_any, gcov, r0, (self.H, self.W),
+        areas = {"road": _LateralArea(di, raised, gcov, r0, (self.H, self.W),
                                       ti(layout.asphalt_left_m), ti(layout.asphalt_right_m))}
         if left and right:
-            areas["ego"] = _LateralArea(di, raised_any, gcov, r0, (self.H, self.W),
+            areas["ego"] = _LateralArea(di, raised, gcov, r0, (self.H, self.W),
                                         ti(left[0].offset_m), ti(right[0].offset_m))
-        ego = areas
-        alpha_full = None
-        if alpha is not None:
-            alpha_full = torch.ones((self.H, self.W), dtype=torch.float32)
-            alpha_full[r0:] = alpha
-        return alpha_full, ego
+        return (None if alpha is None else _HalfColumns(alpha, r0, (self.H, self.W))), areas
+
 
     # ------------------------------------------------------------------ above the road
     def _backdrop(self, spec: FrameSpec, Hig: np.ndarray, out: torch.Tensor) -> None:
@@ -506,7 +528,8 @@ class VariedRenderer(Renderer):
             amp = torch.from_numpy(cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT)).to(torch.float32)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
             amp.mul_(self.object_noise[oy + a:oy + b, ox + c0:ox + c1]).add_(1.0)
-            out[a:b, c0:c1].mul_(amp[..., None])
+            box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
+            cv2.multiply(box, cv2.cvtColor(amp.numpy(), cv2.COLOR_GRAY2RGB), dst=box)
 
     @staticmethod
     def _road_cover(layout, d: torch.Tensor, fw: torch.Tensor, raised, step: int = 1):
@@ -518,7 +541,7 @@ class VariedRenderer(Renderer):
         road = torch.sub(d, mid).abs_().mul_(-1.0).add_(half).div_(fw).add_(0.5)
         road.clamp_(0.0, 1.0)
         if raised is not None:
-            road.masked_fill_(raised[:, ::step], 0.0)
+            road.masked_fill_(torch.from_numpy(raised[:, ::step] > 0), 0.0)
         return road
 
     def _haze_fn(self, spec: FrameSpec):
@@ -545,11 +568,11 @@ class _LateralArea:
         self.occluded = None
 
     def __array__(self, dtype=None, copy=None):
-        inside = (self.d > self.left_m) & (self.d < self.right_m)
+        inside = ((self.d > self.left_m) & (self.d < self.right_m)).numpy()
         if self.raised is not None:
-            inside &= ~self.raised
+            inside &= self.raised == 0
         out = np.zeros(self.shape, dtype=bool)
-        out[self.r0:] = inside.numpy()
+        out[self.r0:] = inside
         if self.gcov is not None:
             out[self.r0:self.r0 + self.gcov.shape[0]] &= (self.gcov >= 0.5).numpy()
         if self.occluded is not None:
@@ -560,13 +583,72 @@ class _LateralArea:
 def _double_columns(x: torch.Tensor, width: int) -> torch.Tensor:
     """(h, width / 2) sampled every other column -> (h, width), each value twice
     (OpenCV's nearest-neighbour resize: the fastest way on one core)."""
-    h = x.shape[0]
-    return torch.from_numpy(cv2.resize(x.contiguous().numpy(), (width, h),
-                                       interpolation=cv2.INTER_NEAREST))
+    return torch.from_numpy(_double_columns_np(x.contiguous().numpy(), width))
 
 
-def _double_columns_int(x: torch.Tensor, width: int) -> torch.Tensor:
-    return _double_columns(x, width)
+def _double_columns_np(x: np.ndarray, width: int) -> np.ndarray:
+    return cv2.resize(x, (width, x.shape[0]), interpolation=cv2.INTER_NEAREST)
+
+
+def _merge_planes(planes: torch.Tensor, rgb: torch.Tensor) -> None:
+    """(3, h, w) planes -> the (h, w, 3) contiguous image ``rgb``, in place (OpenCV's
+    merge interleaves at about half the cost of a permuted copy)."""
+    dst = rgb.numpy()
+    got = cv2.merge([planes[0].numpy(), planes[1].numpy(), planes[2].numpy()], dst=dst)
+    if got is not dst and got.ctypes.data != dst.ctypes.data:   # pragma: no cover
+        rgb.copy_(torch.from_numpy(got))
+
+
+# the mask's conditions as bits above a lane id (ids < 64): paint worn or snowed away, the
+# gap between dashes
+_FADED, _IN_GAP = 64, 128
+
+
+def _kill_lut(paint_lut: np.ndarray) -> np.ndarray:
+    """Table (256,) uint8: ``id | _FADED | _IN_GAP`` bits -> the mask value (the id, or 0
+    where solid paint (kind 1) is faded or dashed paint (kind 2) faded or in a gap)."""
+    v = np.arange(256)
+    ident = v & 63
+    kind = paint_lut[ident]
+    faded, gap = (v & _FADED) > 0, (v & _IN_GAP) > 0
+    kill = ((kind == 1) & faded) | ((kind == 2) & (faded | gap))
+    return np.where(kill, 0, ident).astype(np.uint8)
+
+
+def _road_plane_range(cs: CrossSection, layout) -> tuple[float, float]:
+    """Bounds for ``cv2.inRange`` on the raised plane's float32 index: a ray stays on the
+    road plane strictly between the kerbs (``d1 > left kerb``, ``d1 < right kerb``)."""
+    if max(int(cs.ids.max()), int(np.max(np.nonzero(cs.paint_lut)[0], initial=0))) >= 64:
+        raise ValueError("the varied renderer packs lane ids below 64")
+    big = float(np.finfo(np.float32).max)
+    lo, hi = -big, big
+    for kerb in layout.kerbs:
+        kb = np.float32(cs.to_index(kerb.offset_m))
+        if kerb.side > 0:
+            hi = min(hi, float(np.nextafter(kb, np.float32(-np.inf))))
+        else:
+            lo = max(lo, float(np.nextafter(kb, np.float32(np.inf))))
+    return lo, hi
+
+
+class _HalfColumns:
+    """The paint left after wear and snow, (H, W) float32 as the labels index it
+    (``a[rows, cols]``), kept as it was computed: every other column below row ``r0``,
+    1 above."""
+
+    def __init__(self, half: torch.Tensor, r0: int, shape: tuple[int, int]):
+        self.half, self.r0, self.shape = half.numpy(), r0, shape
+
+    def __getitem__(self, key):
+        iy, ix = (np.asarray(k) for k in key)
+        ground = iy >= self.r0
+        vals = self.half[np.where(ground, iy - self.r0, 0), ix // 2]
+        return np.where(ground, vals, np.float32(1.0))
+
+    def __array__(self, dtype=None, copy=None):
+        out = np.ones(self.shape, dtype=np.float32)
+        out[self.r0:] = _double_columns_np(self.half, self.shape[1])
+        return out if dtype is None else out.astype(dtype)
 
 
 def _fine_noise(h: int, w: int) -> torch.Tensor:
