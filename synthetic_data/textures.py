@@ -221,6 +221,10 @@ class MipTexture:
         self.offsets = torch.tensor(offsets[:-1], dtype=torch.int32)
         self.period_s_m = ns * texel_m
         self.period_d_m = nd * texel_m
+        # each level as an (ns >> l, nd >> l) 4-channel 8-bit image (views of ``flat``)
+        flat_u8 = self.flat.numpy().view(np.uint8)
+        self.level_images = [flat_u8[4 * offsets[k]:4 * offsets[k + 1]].reshape(
+            ns >> k, nd >> k, 4) for k in range(n_levels)]
 
     def level_for_footprint(self, footprint_m: np.ndarray) -> np.ndarray:
         ratio = np.maximum(np.asarray(footprint_m, dtype=np.float64) / self.texel_m, 1.0)
@@ -239,6 +243,21 @@ class MipTexture:
         i_d.bitwise_and_(self.nd - 1).bitwise_right_shift_(lv)
         i_s.add_(i_d).add_(self.offsets[lv.reshape(-1)].view(lv.shape))
         return torch.index_select(self.flat, 0, i_s.reshape(-1)).view(i_s.shape)
+
+    def sample_maps(self, s_m: np.ndarray, d_m: np.ndarray, levels: np.ndarray) -> np.ndarray:
+        """The four channels (h, w, 4) uint8 of the texels at road coordinates given as
+        texel maps: ``s_m``, ``d_m`` (h, w) float32 are ``s / texel`` and
+        ``(d + d_origin_m) / texel`` at level 0, each row already divided by ``2 **
+        level`` and less 0.5 (OpenCV's nearest lookup rounds: this makes it floor);
+        ``levels`` (h,) int, the mip level of each row. One OpenCV remap per run of rows
+        at one level, wrapping around the tile."""
+        h, w = s_m.shape
+        out = np.empty((h, w, 4), np.uint8)
+        starts = np.flatnonzero(np.diff(levels, prepend=-1))
+        for a, b in zip(starts, np.append(starts[1:], h), strict=True):
+            cv2.remap(self.level_images[int(levels[a])], d_m[a:b], s_m[a:b],
+                      cv2.INTER_NEAREST, dst=out[a:b], borderMode=cv2.BORDER_WRAP)
+        return out
 
 
 WORLD_TEXEL_M = 0.05

@@ -134,6 +134,8 @@ class VariedRenderer(Renderer):
         self._ids_both[:cs.n] = cs.ids
         self._kill_lut = _kill_lut(cs.paint_lut)
         self._road_plane_range = _road_plane_range(cs, world.layout)
+        self._shadow_lut = (1.0 - np.arange(256, dtype=np.float32)
+                            * np.float32(world.sun.shadow_darkness / 255.0))
         self.K = camera_matrix(self.scn)
         self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
         self.fine_noise = _fine_noise(self.H + self.pad, self.W + self.pad)
@@ -312,19 +314,28 @@ class VariedRenderer(Renderer):
         del idx
         # -- textures, every other column (the texels are wider than two pixels up close,
         #    and far away the mip level is one up): grain, wear, surface, shadow
+        #    (texel maps interpolated from the exact columns like s and d, one OpenCV
+        #    remap per run of rows at one mip level; the channels through tables)
         fp = self._footprint_rows(z_row, fw_s_row)
-        wlev = torch.from_numpy(self.wtex.level_for_footprint(2.0 * fp))[:, None]
+        wtex = self.wtex
+        wlev = wtex.level_for_footprint(2.0 * fp)
+        per_texel = torch.from_numpy((1.0 / wtex.texel_m) / 2.0 ** wlev)[:, None]
+        texels = wtex.sample_maps(
+            _interpolate_columns(torch.add(s_c, pose.s_m % wtex.period_s_m).mul_(per_texel)
+                                 .sub_(0.5), W, 2),
+            _interpolate_columns(torch.add(d_c, wtex.d_origin_m).mul_(per_texel).sub_(0.5),
+                                 W, 2), wlev)
+        grain, wear, surf, shadow = cv2.split(texels)
+        del texels
         half_s = s_world
-        wp = self.wtex.sample(half_s, half_d, wlev)
         # (each surface's grain amplitude and texture weight are baked into the texture)
+        # shade = (1 + (grain - 128) fade) (surface / 128) (1 - shadow darkness / 255)
         fade = self._grain_fade(z_row, fw_s_row)[:, None] / GRAIN_SCALE
-        grain = torch.bitwise_and(wp, 255).to(torch.float32)
-        shade = grain.sub_(128.0).mul_(torch.from_numpy(fade)).add_(1.0)
-        surf = torch.bitwise_right_shift(wp, 16).bitwise_and_(255).to(torch.float32)
-        shade.addcmul_(shade, surf.sub_(128.0), value=1.0 / 128.0)
-        shadow = torch.bitwise_right_shift(wp, 24).bitwise_and_(255).to(torch.float32)
-        shade.addcmul_(shade, shadow, value=-world.sun.shadow_darkness / 255.0)
-        del surf, shadow
+        shade = torch.addcmul(torch.from_numpy(1.0 - 128.0 * fade),
+                              torch.from_numpy(grain).to(torch.float32), torch.from_numpy(fade))
+        shade.mul_(torch.from_numpy(cv2.LUT(surf, _SURFACE_LUT)))
+        shade.mul_(torch.from_numpy(cv2.LUT(shadow, self._shadow_lut)))
+        del grain, surf, shadow
         # -- paint wear (the world's and the worn condition's) and snow cover
         worn = cond.get("worn", 0.0)
         snow = cond.get("snow", 0.0)
@@ -333,8 +344,10 @@ class VariedRenderer(Renderer):
         patchy = max(look.paint_patchy, fxs.worn_patchy * worn)
         alpha = None
         if fade_p > 0 or patchy > 0:
-            wear = torch.bitwise_right_shift(wp, 8).bitwise_and_(255).to(torch.float32)
-            alpha = wear.mul_(-patchy / 255.0).add_(1.0 - fade_p).clamp_(0.0, 1.0)
+            alpha = torch.from_numpy(cv2.LUT(wear, np.clip(
+                np.arange(256, dtype=np.float32) * np.float32(-patchy / 255.0)
+                + np.float32(1.0 - fade_p), 0.0, 1.0)))
+        del wear
         soft = None
         if snow:
             # snow cover and ruts come from the plain ground texture
@@ -350,7 +363,6 @@ class VariedRenderer(Renderer):
             soft = self.tex.sample(s_tex, half_d, (level_rows + 2).clamp_(
                 max=self.tex.n_levels - 1))
             del packed, cover
-        del wp
         road = None
         if cond.get("shadow") or cond.get("rain"):
             road = self._road_cover(layout, half_d, fw, raised, step=2)
@@ -598,6 +610,9 @@ def _merge_planes(planes: torch.Tensor, rgb: torch.Tensor) -> None:
     if got is not dst and got.ctypes.data != dst.ctypes.data:   # pragma: no cover
         rgb.copy_(torch.from_numpy(got))
 
+
+# the world texture's surface channel (128: none) as a shading factor
+_SURFACE_LUT = np.arange(256, dtype=np.float32) / np.float32(128.0)
 
 # the mask's conditions as bits above a lane id (ids < 64): paint worn or snowed away, the
 # gap between dashes
