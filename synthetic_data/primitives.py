@@ -44,6 +44,9 @@ NORMALS = ((-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 1.0, 0.0),
            (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), None)
 OUTLINE_VERTS = 18
 NEVER = 1e9
+# per face kind: the axis of its plane (0 s, 1 d, 2 y, 3 none) and the side it faces
+_FACE_AXIS = np.array([0, 0, 1, 1, 2, 2, 3])
+_FACE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,10 @@ class Shapes:
         self.lod_ref, self.lod_lo, self.lod_hi = info[:, 9], info[:, 10], info[:, 11]
         self.s_min, self.s_max = info[:, 12], info[:, 13]
         self.order = np.arange(n, dtype=np.float64)
+        # the facing test as one comparison: the plane's coordinate (s, d or y; moved
+        # by the placement) against the camera's, on the side the face looks to
+        self._axis = _FACE_AXIS[self.face]
+        self._sign = _FACE_SIGN[self.face]
         m = len(b.outlines)
         self.o_verts = (np.stack(b.outlines) if m else
                         np.zeros((0, OUTLINE_VERTS, 3)))
@@ -178,16 +185,19 @@ class Shapes:
                 near_m: float = -8.0, far_m: float = 170.0) -> np.ndarray:
         """Indices of the faces the camera can see with the shapes moved ``offset`` along
         the road (and ``d_shift`` across it)."""
-        f, p = self.face, self.plane
-        sp = p + offset
-        dp = p + d_shift
-        facing = np.select([f == BACK, f == FRONT, f == LEFT, f == RIGHT, f == TOP,
-                            f == BOTTOM], [sp > 0.0, sp < 0.0, cam_d < dp, cam_d > dp,
-                                           cam_h > p, cam_h < p], default=True)
+        # BACK: p + offset > 0, FRONT: < 0; LEFT: p + d_shift > cam_d, RIGHT: <;
+        # BOTTOM: p > cam_h, TOP: <; ANY: always (a - b > 0 exactly when a > b)
+        axis = self._axis
+        rel = self.plane + np.array([offset, d_shift, 0.0, 0.0])[axis]
+        rel -= np.array([0.0, cam_d, cam_h, -np.inf])[axis]
+        rel *= self._sign
+        ok = rel > 0.0
+        ok &= self.s_max + offset > near_m
+        ok &= self.s_min + offset < far_m
         ref = self.lod_ref + offset
-        return np.nonzero(facing & (self.s_max + offset > near_m) & (self.s_min + offset
-                                                                    < far_m)
-                          & (ref >= self.lod_lo) & (ref < self.lod_hi))[0]
+        ok &= ref >= self.lod_lo
+        ok &= ref < self.lod_hi
+        return np.flatnonzero(ok)
 
     def visible_outlines(self, offset: float, near_m: float = 1.0,
                          far_m: float = 170.0) -> np.ndarray:
@@ -214,38 +224,36 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
     ones (empty when row1 <= row0)."""
     H, W = obj.shape
     cam_d = pose.offset_m
-    verts, rgb, mat, key, order, convex = [], [], [], [], [], []
+    verts, rgb, mat, key, order = [], [], [], [], []
+    outlines = []
     for k, pl in enumerate(placed):
         sh = pl.shapes
         i = sh.visible(pl.offset, cam_d, cam_h, pl.d_shift)
         if len(i):
-            v = sh.verts[i].copy()
-            v[..., 0] += pl.offset
-            v[..., 1] += pl.d_shift
+            v = sh.verts[i]
+            v += (pl.offset, pl.d_shift, 0.0)       # (fancy indexing made a copy)
             verts.append(v)
             rgb.append(sh.rgb[i])
             mat.append(sh.material[i])
             key.append(np.hypot(np.maximum(sh.ks[i] + pl.offset, 0.0),
                                 sh.kd[i] + pl.d_shift - cam_d) + sh.bias[i])
             order.append(sh.order[i] + 1e6 * k)
-            convex.append(np.ones(len(i), dtype=bool))
-    n_quads = sum(len(v) for v in verts)
-    outlines = []
-    for k, pl in enumerate(placed):
-        sh = pl.shapes
-        j = sh.visible_outlines(pl.offset)
-        if len(j):
-            v = sh.o_verts[j].copy()
-            v[..., 0] += pl.offset
-            v[..., 1] += pl.d_shift
-            outlines.append((v, sh.o_rgb[j], sh.o_material[j],
-                             np.hypot(sh.o_ks[j] + pl.offset, sh.o_kd[j] + pl.d_shift - cam_d)
-                             + sh.o_bias[j], sh.o_order[j] + 1e6 * k))
-    if not n_quads and not outlines:
+        if len(sh.o_s):
+            j = sh.visible_outlines(pl.offset)
+            if len(j):
+                v = sh.o_verts[j]
+                v += (pl.offset, pl.d_shift, 0.0)
+                outlines.append((v, sh.o_rgb[j], sh.o_material[j],
+                                 np.hypot(sh.o_ks[j] + pl.offset,
+                                          sh.o_kd[j] + pl.d_shift - cam_d)
+                                 + sh.o_bias[j], sh.o_order[j] + 1e6 * k))
+    if not verts and not outlines:
         return 0, 0, 0, 0
     scale = float(1 << SUBPIXEL_BITS)
-    polys, colours, materials, keys, orders, is_convex, bottoms = [], [], [], [], [], [], []
-    if n_quads:
+    # per polygon: points (int, subpixel), colour, material, painter's key and order,
+    # convex or not, lowest row (float)
+    polys, colours, materials, keys, orders, convex, bottoms = [], [], [], [], [], [], []
+    if verts:
         V = np.concatenate(verts)
         P = _to_camera(V.reshape(-1, 3), pose, cam_h, R).reshape(-1, 4, 3)
         C = np.concatenate(rgb)
@@ -260,7 +268,7 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
         uv = np.nan_to_num(uv, nan=-1e6, posinf=1e6, neginf=-1e6).clip(-1e6, 1e6)
         lo, hi = uv.min(axis=1), uv.max(axis=1)
         inside = (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
-        keep = np.nonzero(front & inside & ((hi - lo).prod(axis=1) >= MIN_AREA_PX))[0]
+        keep = np.flatnonzero(front & inside & ((hi - lo).prod(axis=1) >= MIN_AREA_PX))
         if haze is not None:
             hk, dist, fog = haze
             kk = (hk * (1.0 - np.exp(-np.maximum(zc.mean(axis=1), 0.0) / dist)))[:, None]
@@ -271,9 +279,9 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
             materials.extend(M[keep].tolist())
             keys.extend(KEY[keep].tolist())
             orders.extend(ORD[keep].tolist())
-            is_convex.extend([True] * len(keep))
+            convex.extend([True] * len(keep))
             bottoms.extend(hi[keep, 1].tolist())
-        for i in np.nonzero(partial)[0]:
+        for i in np.flatnonzero(partial).tolist():
             pts = _clip_near(P[i], K)
             if pts is None:
                 continue
@@ -282,7 +290,7 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
             materials.append(int(M[i]))
             keys.append(float(KEY[i]))
             orders.append(float(ORD[i]))
-            is_convex.append(True)
+            convex.append(True)
             bottoms.append(float(pts[:, 1].max()))
     for v, c, m, kk_, oo in outlines:
         n, nv = v.shape[:2]
@@ -295,34 +303,38 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
             hk, dist, fog = haze
             f = (hk * (1.0 - np.exp(-np.maximum(P[..., 2].mean(axis=1), 0.0) / dist)))[:, None]
             c = c + f * (np.asarray(fog) - c)
-        for i in np.nonzero(ok)[0]:
-            polys.append(np.rint(uv[i] * scale).astype(np.int32))
-            colours.append(c[i].tolist())
-            materials.append(int(m[i]))
-            keys.append(float(kk_[i]))
-            orders.append(float(oo[i]))
-            is_convex.append(False)
-            bottoms.append(float(hi[i, 1]))
+        sel = np.flatnonzero(ok)
+        if len(sel):
+            polys.extend(np.rint(uv[sel] * scale).astype(np.int32))
+            colours.extend(c[sel].tolist())
+            materials.extend(m[sel].tolist())
+            keys.extend(kk_[sel].tolist())
+            orders.extend(oo[sel].tolist())
+            convex.extend([False] * len(sel))
+            bottoms.extend(hi[sel, 1].tolist())
     if not polys:
         return 0, 0, 0, 0
     fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
-    tex = [H, 0, W, 0]
     low_row = horizon_row - 1.0
+    textured = [m in TEXTURED for m in materials]
+    # the material goes into the object buffer below the horizon, and wherever textured
+    to_obj = [t or b >= low_row for t, b in zip(textured, bottoms, strict=True)]
     for i in np.lexsort((np.asarray(orders), -np.asarray(keys))).tolist():
-        pts, material = polys[i], materials[i]
-        textured = material in TEXTURED
-        if is_convex[i]:
+        pts = polys[i]
+        if convex[i]:
             fill(out, pts, colours[i], line8, SUBPIXEL_BITS)
-            if textured or bottoms[i] >= low_row:
-                fill(obj, pts, material, line8, SUBPIXEL_BITS)
+            if to_obj[i]:
+                fill(obj, pts, materials[i], line8, SUBPIXEL_BITS)
         else:
             fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
-            if textured or bottoms[i] >= low_row:
-                fillp(obj, [pts], material, line8, SUBPIXEL_BITS)
-        if textured:
-            lo, hi = pts.min(axis=0) >> SUBPIXEL_BITS, pts.max(axis=0) >> SUBPIXEL_BITS
-            tex = [min(tex[0], lo[1]), max(tex[1], hi[1] + 1), min(tex[2], lo[0]),
-                   max(tex[3], hi[0] + 1)]
+            if to_obj[i]:
+                fillp(obj, [pts], materials[i], line8, SUBPIXEL_BITS)
+    tex = [H, 0, W, 0]
+    for i in (i for i, t in enumerate(textured) if t):
+        pts = polys[i]
+        lo, hi = pts.min(axis=0) >> SUBPIXEL_BITS, pts.max(axis=0) >> SUBPIXEL_BITS
+        tex = [min(tex[0], lo[1]), max(tex[1], hi[1] + 1), min(tex[2], lo[0]),
+               max(tex[3], hi[0] + 1)]
     return (max(int(tex[0]), 0), min(int(tex[1]), H), max(int(tex[2]), 0),
             min(int(tex[3]), W))
 

@@ -51,56 +51,81 @@ from synthetic_data.traffic import Car, car_shapes, movers_at
 from synthetic_data.world import World
 
 
-def lateral_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
-    """``d`` of :func:`~synthetic_data.road.local_to_road` without ``s`` (may return qn)."""
+def lateral_only(qt: np.ndarray, qn: np.ndarray, k: float) -> np.ndarray:
+    """``d`` of :func:`~synthetic_data.road.local_to_road` without ``s`` (float64 numpy;
+    may return qn). The coarse grid is small: numpy's per-call cost is a fraction of
+    torch's."""
     if k == 0.0:
         return qn
-    r2 = torch.mul(qn, qn).addcmul_(qt, qt)
-    den = torch.mul(r2, k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
-    return r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
+    r2 = qn * qn
+    r2 += qt * qt
+    den = r2 * (k * k)
+    den += qn * (-2.0 * k)
+    den += 1.0
+    np.sqrt(den, out=den)
+    den += 1.0
+    r2 *= -k
+    r2 += qn * 2.0
+    r2 /= den
+    return r2
 
 
 GEOMETRY_STEP = 8     # columns between exact road coordinates (interpolated between)
 
 
-def _interpolate_columns(x: torch.Tensor, width: int, every: int) -> np.ndarray:
+def _interpolate_columns(x: np.ndarray, width: int, every: int) -> np.ndarray:
     """(h, n) values at columns 0, GEOMETRY_STEP, ... -> (h, ceil(width / every)) float32
     values at columns 0, every, 2 every, ... (linear; OpenCV's affine warp by an exact
     1 / 8 or 1 / 4 step, a fraction of the cost of torch's 1-D upsampling)."""
-    src = x.to(torch.float32).numpy()
+    src = x.astype(np.float32)
     m = np.array([[every / GEOMETRY_STEP, 0.0, 0.0], [0.0, 1.0, 0.0]])
     return cv2.warpAffine(src, m, ((width + every - 1) // every, src.shape[0]),
                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_REPLICATE)
 
 
-def lateral_pair(qt: torch.Tensor, qn: torch.Tensor, k: float, e: float | None,
-                 offset_m: float) -> tuple[torch.Tensor, torch.Tensor | None]:
+def lateral_pair(qt: np.ndarray, qn: np.ndarray, k: float, e: float | None,
+                 offset_m: float) -> tuple[np.ndarray, np.ndarray | None]:
     """``d`` of the ground point and, when ``e`` is given, of the point ``(1 - e)`` of the
     way to it from the camera's foot (``offset_m`` right of the centre-line), sharing the
     work: ``qt1 = (1 - e) qt``, ``qn1 = (1 - e) qn + e offset``, so
-    ``|q1|^2 = (1 - e)^2 |q|^2 + 2 e (1 - e) offset qn + (e offset)^2``."""
+    ``|q1|^2 = (1 - e)^2 |q|^2 + 2 e (1 - e) offset qn + (e offset)^2`` (float64 numpy)."""
     if e is None:
         return lateral_only(qt, qn, k), None
     f, eo = 1.0 - e, e * offset_m
     if k == 0.0:
-        return qn, torch.mul(qn, f).add_(eo)
-    r2 = torch.mul(qn, qn).addcmul_(qt, qt)
-    r2b = torch.mul(r2, f * f).add_(qn, alpha=2.0 * f * eo).add_(eo * eo)
+        return qn, qn * f + eo
+    r2 = qn * qn
+    r2 += qt * qt
+    r2b = r2 * (f * f)
+    r2b += qn * (2.0 * f * eo)
+    r2b += eo * eo
     # d1 = (2 qn1 - k |q1|^2) / (1 + sqrt(1 - 2 k qn1 + k^2 |q1|^2))
-    den1 = torch.mul(r2b, k * k).add_(qn, alpha=-2.0 * k * f).add_(1.0 - 2.0 * k * eo)
-    den1.sqrt_().add_(1.0)
-    d1 = r2b.mul_(-k).add_(qn, alpha=2.0 * f).add_(2.0 * eo).div_(den1)
-    den = den1.copy_(r2).mul_(k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
-    d = r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
-    return d, d1
+    den1 = r2b * (k * k)
+    den1 += qn * (-2.0 * k * f)
+    den1 += 1.0 - 2.0 * k * eo
+    np.sqrt(den1, out=den1)
+    den1 += 1.0
+    r2b *= -k
+    r2b += qn * (2.0 * f)
+    r2b += 2.0 * eo
+    r2b /= den1
+    den = r2 * (k * k)
+    den += qn * (-2.0 * k)
+    den += 1.0
+    np.sqrt(den, out=den)
+    den += 1.0
+    r2 *= -k
+    r2 += qn * 2.0
+    r2 /= den
+    return r2, r2b
 
 
-def arc_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
-    """``s`` of :func:`~synthetic_data.road.local_to_road` without ``d`` (consumes both)."""
+def arc_only(qt: np.ndarray, qn: np.ndarray, k: float) -> np.ndarray:
+    """``s`` of :func:`~synthetic_data.road.local_to_road` without ``d`` (float64 numpy)."""
     if k == 0.0:
         return qt
-    return torch.atan2(qt.mul_(k), qn.mul_(-k).add_(1.0)).mul_(1.0 / k)
+    return np.arctan2(qt * k, 1.0 - k * qn) * (1.0 / k)
 
 
 def sequence_scenario(scn: Scenario, world: World) -> Scenario:
@@ -145,8 +170,8 @@ class VariedRenderer(Renderer):
         self._condition_cars: dict = {}
         self._out = torch.empty((self.H, self.W, 3), dtype=torch.float32)
         self._planes = torch.empty((3, self.H, self.W), dtype=torch.float32)
-        self.coarse_u = torch.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
-                                     dtype=torch.float64)
+        self.coarse_u = np.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
+                                  dtype=np.float64)[None]
         self._obj = np.zeros((self.H, self.W), dtype=np.uint8)
 
     # ------------------------------------------------------------------ overrides
@@ -250,24 +275,32 @@ class VariedRenderer(Renderer):
         # they are smooth (under 0.5 mm off within 60 m, 5 mm at 150 m where a pixel is
         # 20 cm wide), and the interpolation costs a fraction of the exact formulas
         cols = self.coarse_u
-        vd = v.to(torch.float64)
-        w = (vd * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] + (cols * float(Hf[2, 0]))[None]
-        inv_w = w.clamp_(min=W_MIN).reciprocal_()
+        vd = np.arange(r0, self.H, dtype=np.float64)[:, None]
+        w = vd * Hf[2, 1] + Hf[2, 2] + cols * Hf[2, 0]
+        inv_w = np.reciprocal(np.maximum(w, W_MIN, out=w), out=w)
         Q = road_affine(pose) @ Hf
-        qt = ((vd * float(Q[0, 1]) + float(Q[0, 2]))[:, None]
-              + (cols * float(Q[0, 0]))[None]).mul_(inv_w)
-        qn = ((vd * float(Q[1, 1]) + float(Q[1, 2]))[:, None]
-              + (cols * float(Q[1, 0]))[None]).mul_(inv_w)
+        qt = vd * Q[0, 1] + Q[0, 2] + cols * Q[0, 0]
+        qt *= inv_w
+        qn = vd * Q[1, 1] + Q[1, 2] + cols * Q[1, 0]
+        qn *= inv_w
         del inv_w, w
         k = pose.curvature_inv_m
         # across the road: d on the road plane and, beyond the kerbs (one step height per
         # road), d1 on the raised plane, which the ray meets (1 - e) of the way to the road
         e = layout.kerbs[0].height_m / c.height_m if layout.kerbs else None
-        d_c, d1_c = lateral_pair(qt, qn.clone(), k, e, pose.offset_m)
+        d_c, d1_c = lateral_pair(qt, qn, k, e, pose.offset_m)
         s_c = arc_only(qt, qn, k)
         cs = self.cs
-        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res
+        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res;
+        # beyond a kerb, where the ray meets the raised plane, d on that plane (the areas
+        # below leave those pixels out, whatever their d)
         di_np = _interpolate_columns(cs.to_index(d_c), W, 1)
+        raised = None          # (h, W) uint8, 255 where the ray meets the raised plane
+        if d1_c is not None:
+            d1i = _interpolate_columns(cs.to_index(d1_c), W, 1)
+            raised = cv2.bitwise_not(cv2.inRange(d1i, *self._road_plane_range))
+            cv2.copyTo(d1i, raised, di_np)
+            del d1i
         di = torch.from_numpy(di_np).clamp_(0.0, cs.n - 1)
         # along the road (dashes, textures, shading) every other column is enough
         s_half = torch.from_numpy(_interpolate_columns(s_c, W, 2))
@@ -291,17 +324,11 @@ class VariedRenderer(Renderer):
         #    plane where the ray meets it beyond a kerb); one level-0 index per pixel, the
         #    raised plane's where the ray meets it (its id table holds 0: not a lane)
         base = di.to(torch.int32)
-        raised = None          # (h, W) uint8, 255 where the ray meets the raised plane
-        if d1_c is not None:
-            d1i = _interpolate_columns(cs.to_index(d1_c), W, 1)
-            raised = cv2.bitwise_not(cv2.inRange(d1i, *self._road_plane_range))
-            ridx = torch.from_numpy(d1i).clamp_(0.0, cs.n - 1).to(torch.int32).numpy()
+        if raised is not None:
             base_np = base.numpy()
-            cv2.copyTo(ridx, raised, base_np)
             cv2.add(base_np, cs.raised_offset, dst=base_np, mask=raised, dtype=cv2.CV_32S)
-            del ridx, d1i
         ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
-        idx = base.add_(_double_columns(cs.level(fw), W))
+        idx = base.add_(_double_columns(cs.level_u8(fw), W), alpha=cs.n)
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
         s_world = s_half.add_(pose.s_m)
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
@@ -319,12 +346,10 @@ class VariedRenderer(Renderer):
         fp = self._footprint_rows(z_row, fw_s_row)
         wtex = self.wtex
         wlev = wtex.level_for_footprint(2.0 * fp)
-        per_texel = torch.from_numpy((1.0 / wtex.texel_m) / 2.0 ** wlev)[:, None]
+        per_texel = ((1.0 / wtex.texel_m) / 2.0 ** wlev)[:, None]
         texels = wtex.sample_maps(
-            _interpolate_columns(torch.add(s_c, pose.s_m % wtex.period_s_m).mul_(per_texel)
-                                 .sub_(0.5), W, 2),
-            _interpolate_columns(torch.add(d_c, wtex.d_origin_m).mul_(per_texel).sub_(0.5),
-                                 W, 2), wlev)
+            _interpolate_columns((s_c + pose.s_m % wtex.period_s_m) * per_texel - 0.5, W, 2),
+            _interpolate_columns((d_c + wtex.d_origin_m) * per_texel - 0.5, W, 2), wlev)
         grain, wear, surf, shadow = cv2.split(texels)
         del texels
         half_s = s_world
