@@ -129,12 +129,6 @@ class CrossSection:
         lv = torch.log2(fw * (1.0 / RES_M)).add_(0.5).clamp_(0.0, N_LEVELS - 1).to(torch.int32)
         return lv.mul_(self.n)
 
-    def level_u8(self, fw: torch.Tensor) -> torch.Tensor:
-        """The mip level (uint8) of a lateral footprint ``fw`` (metres): the table offset
-        is ``level * n``."""
-        return torch.log2(fw * (1.0 / RES_M)).add_(0.5).clamp_(0.0, N_LEVELS - 1).to(
-            torch.uint8)
-
     def lookup(self, idx: torch.Tensor, channel: str) -> torch.Tensor:
         """Channel ``channel`` (float32, the shape of ``idx``)."""
         tab = self.tables[CHANNELS.index(channel)]

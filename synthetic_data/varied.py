@@ -328,7 +328,7 @@ class VariedRenderer(Renderer):
             base_np = base.numpy()
             cv2.add(base_np, cs.raised_offset, dst=base_np, mask=raised, dtype=cv2.CV_32S)
         ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
-        idx = base.add_(_double_columns(cs.level_u8(fw), W), alpha=cs.n)
+        idx = base.add_(_double_columns(cs.level(fw), W))
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
         s_world = s_half.add_(pose.s_m)
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
