@@ -152,6 +152,7 @@ class VariedRenderer(Renderer):
         self.c_white = torch.tensor(look.white)
         self.c_yellow = torch.tensor(look.yellow)
         self.c_white_f = tuple(float(x) for x in self.c_white)
+        self._white_end = [torch.tensor(x) for x in self.c_white_f]   # lerp's end (0-d)
         self.c_yellow_f = tuple(float(x) for x in self.c_yellow)
         cs = self.cs
         # the id table over both planes' level-0 indices (the raised plane holds no lane)
@@ -438,8 +439,8 @@ class VariedRenderer(Renderer):
             road = self._road_cover(layout, _double_columns(half_d, W),
                                     _double_columns(fw, W), raised)
         # -- colour, planar: (albedo (1 - paint) + paint colour) * shade (* (1 - haze) +
-        #    haze colour), as albedo * K + white colour * W' + yellow colour * Y' with
-        #    W' = white * shade, Y' = yellow * shade, K = shade - W' - Y'
+        #    haze colour); with yellow paint as albedo * K + white colour * W' + yellow
+        #    colour * Y' (W' = white * shade, Y' = yellow * shade, K = shade - W' - Y')
         rgb = out[r0:]
         planes = self._planes[:, :rgb.shape[0]]
         cw, cy = self.c_white_f, self.c_yellow_f
@@ -458,13 +459,21 @@ class VariedRenderer(Renderer):
             if hz is not None:
                 far = self._fog_colour(spec)
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
+        elif yellow is None:
+            # one paint colour: (albedo + white (paint colour - albedo)) * shade + haze
+            far = self._fog_colour(spec) if hz is not None else None
+            for ch in range(3):
+                p = torch.lerp(albedo[ch], self._white_end[ch], white, out=planes[ch])
+                if far is not None:
+                    torch.addcmul((hz * float(far[ch]))[:, None], p, shade, out=p)
+                else:
+                    p.mul_(shade)
+            _merge_planes(planes, rgb)
         else:
             wt = white.mul_(shade)
             kk = torch.sub(shade, wt)
-            yt = None
-            if yellow is not None:
-                yt = yellow.mul_(shade)
-                kk.sub_(yt)
+            yt = yellow.mul_(shade)
+            kk.sub_(yt)
             far = self._fog_colour(spec) if hz is not None else None
             for ch in range(3):
                 p = planes[ch]
@@ -473,8 +482,7 @@ class VariedRenderer(Renderer):
                 else:
                     torch.mul(albedo[ch], kk, out=p)
                 p.add_(wt, alpha=cw[ch])
-                if yt is not None:
-                    p.add_(yt, alpha=cy[ch])
+                p.add_(yt, alpha=cy[ch])
             _merge_planes(planes, rgb)
         del albedo, white, yellow
         # -- anti-aliased horizon
