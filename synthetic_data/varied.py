@@ -36,8 +36,6 @@ from synthetic_data.renderer import (
     Rendered,
     Renderer,
     camera_matrix,
-    ground_to_image,
-    rotation,
 )
 from synthetic_data.road import road_affine, road_to_ground
 from synthetic_data.scenarios import Scenario
@@ -128,6 +126,18 @@ def arc_only(qt: np.ndarray, qn: np.ndarray, k: float) -> np.ndarray:
     return np.arctan2(qt * k, 1.0 - k * qn) * (1.0 / k)
 
 
+def _rotation(pitch: float, yaw: float, roll: float) -> np.ndarray:
+    """:func:`lanetorch.geometry.camera.rotation_level_to_camera` in numpy (3, 3) float64:
+    the same products (the labels' homographies are tested against lanetorch's)."""
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cr, sr = math.cos(roll), math.sin(roll)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])
+    ry = np.array([[cy, 0.0, -sy], [0.0, 1.0, 0.0], [sy, 0.0, cy]])
+    rz = np.array([[cr, sr, 0.0], [-sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ rx @ ry
+
+
 def sequence_scenario(scn: Scenario, world: World) -> Scenario:
     """The scenario with this sequence's camera height (labels and homographies use it)."""
     return dataclasses.replace(scn, camera=dataclasses.replace(scn.camera,
@@ -163,6 +173,9 @@ class VariedRenderer(Renderer):
         self._shadow_lut = (1.0 - np.arange(256, dtype=np.float32)
                             * np.float32(world.sun.shadow_darkness / 255.0))
         self.K = camera_matrix(self.scn)
+        # road (X, Z, 1) -> level-frame point (X, height, Z), as lanetorch's ground_to_image
+        self._ground_basis = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, self.scn.camera.height_m],
+                                       [0.0, 1.0, 0.0]])
         self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
         self.fine_noise = _fine_noise(self.H + self.pad, self.W + self.pad)
         light = world.sun.lighting
@@ -210,8 +223,8 @@ class VariedRenderer(Renderer):
         scn = self.scn
         c = scn.camera
         W, H = self.W, self.H
-        R = rotation(spec.pitch, spec.yaw, spec.roll)
-        Hgi = ground_to_image(scn, spec.pitch, spec.yaw, spec.roll, R)
+        R = _rotation(spec.pitch, spec.yaw, spec.roll)
+        Hgi = self.K @ R @ self._ground_basis
         Hig = np.linalg.inv(Hgi)
         r0, r1 = self._rows_geometry(Hig)
         horizon_row = c.cy - c.fy * math.tan(spec.pitch)
@@ -524,15 +537,17 @@ class VariedRenderer(Renderer):
         r_b = int(np.clip(np.ceil(hor.max()) + 1, 0, self.H))
         if r_b <= r_a:
             return
-        rows = torch.arange(r_a, r_b, dtype=torch.float32)[:, None]
-        cov_top = (rows - torch.from_numpy(top.astype(np.float32))[None] + 0.5).clamp_(0, 1)
-        below = (torch.from_numpy(hor.astype(np.float32))[None] - rows + 0.5).clamp_(0, 1)
-        cov = cov_top.mul_(below)
+        rows = np.arange(r_a, r_b, dtype=np.float32)[:, None]
+        cov = np.clip(rows - (top.astype(np.float32) - np.float32(0.5)), 0.0, 1.0)
+        cov *= np.clip((hor.astype(np.float32) + np.float32(0.5)) - rows, 0.0, 1.0)
         colour = torch.from_numpy(bd.colour[idx].astype(np.float32))[None]
         if spec.conditions.get("snow"):
             colour = colour.lerp(self._fog_colour(spec), 0.55 * min(spec.conditions["snow"], 1))
-        band = out[r_a:r_b]
-        band.add_(cov[..., None] * (colour - band))
+        # band += cov (colour - band), in OpenCV (no broadcasting: a third of the cost)
+        band = out[r_a:r_b].numpy()
+        diff = cv2.subtract(cv2.repeat(colour.numpy(), r_b - r_a, 1), band)
+        cv2.multiply(diff, cv2.cvtColor(cov, cv2.COLOR_GRAY2RGB), dst=diff)
+        cv2.add(band, diff, dst=band)
 
     def _objects(self, spec: FrameSpec, R: np.ndarray, out: torch.Tensor,
                  obj: np.ndarray) -> None:
@@ -570,11 +585,13 @@ class VariedRenderer(Renderer):
             cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
         if b > a and c1 > c0:
             # foliage texture: out *= 1 + amp * noise over the box the foliage covers
-            amp = torch.from_numpy(cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT)).to(torch.float32)
+            amp = cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT_F)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-            amp.mul_(self.object_noise[oy + a:oy + b, ox + c0:ox + c1]).add_(1.0)
+            cv2.multiply(amp, self.object_noise[oy + a:oy + b, ox + c0:ox + c1].numpy(),
+                         dst=amp)
+            amp += np.float32(1.0)
             box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
-            cv2.multiply(box, cv2.cvtColor(amp.numpy(), cv2.COLOR_GRAY2RGB), dst=box)
+            cv2.multiply(box, cv2.cvtColor(amp, cv2.COLOR_GRAY2RGB), dst=box)
 
     @staticmethod
     def _road_cover(layout, d: torch.Tensor, fw: torch.Tensor, raised, step: int = 1):
@@ -599,6 +616,7 @@ class VariedRenderer(Renderer):
 # material code -> texture amplitude in 1/510 steps (cv2.LUT works on uint8)
 _MATERIAL_LUT = np.zeros(256, dtype=np.uint8)
 _MATERIAL_LUT[:len(MATERIAL_TEXTURE)] = np.rint(np.asarray(MATERIAL_TEXTURE) * 510.0)
+_MATERIAL_LUT_F = _MATERIAL_LUT.astype(np.float32)     # the same steps, straight to float
 
 
 class _LateralArea:
