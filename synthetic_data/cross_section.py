@@ -129,6 +129,11 @@ class CrossSection:
         lv = torch.log2(fw * (1.0 / RES_M)).add_(0.5).clamp_(0.0, N_LEVELS - 1).to(torch.int32)
         return lv.mul_(self.n)
 
+    def level_np(self, fw: np.ndarray) -> np.ndarray:
+        """:meth:`level` of a numpy footprint array (int32 offsets, the shape of ``fw``)."""
+        lv = np.log2(fw * (1.0 / RES_M)) + 0.5
+        return np.clip(lv, 0.0, N_LEVELS - 1).astype(np.int32) * np.int32(self.n)
+
     def lookup(self, idx: torch.Tensor, channel: str) -> torch.Tensor:
         """Channel ``channel`` (float32, the shape of ``idx``)."""
         tab = self.tables[CHANNELS.index(channel)]

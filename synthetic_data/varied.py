@@ -305,46 +305,48 @@ class VariedRenderer(Renderer):
         d_c, d1_c = lateral_pair(qt, qn, k, e, pose.offset_m)
         s_c = arc_only(qt, qn, k)
         cs = self.cs
-        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res;
+        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res,
+        # clamped to the tables (on the coarse columns: an interpolation stays inside);
         # beyond a kerb, where the ray meets the raised plane, d on that plane (the areas
         # below leave those pixels out, whatever their d)
-        di_np = _interpolate_columns(cs.to_index(d_c), W, 1)
+        top = float(cs.n - 1)
+        di_np = _interpolate_columns(np.clip(cs.to_index(d_c), 0.0, top), W, 1)
         raised = None          # (h, W) uint8, 255 where the ray meets the raised plane
         if d1_c is not None:
-            d1i = _interpolate_columns(cs.to_index(d1_c), W, 1)
+            d1i = _interpolate_columns(np.clip(cs.to_index(d1_c), 0.0, top), W, 1)
             raised = cv2.bitwise_not(cv2.inRange(d1i, *self._road_plane_range))
             cv2.copyTo(d1i, raised, di_np)
             del d1i
-        di = torch.from_numpy(di_np).clamp_(0.0, cs.n - 1)
-        # along the road (dashes, textures, shading) every other column is enough
-        s_half = torch.from_numpy(_interpolate_columns(s_c, W, 2))
-        half_d = torch.from_numpy(_interpolate_columns(d_c, W, 2))
+        di = torch.from_numpy(di_np)
         rows = np.arange(r0, self.H, dtype=np.float64)
         g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
         z_row = g[1] / np.maximum(g[2], W_MIN)
         fw_s_row = np.abs(np.gradient(z_row)) + z_row / c.fx * abs(math.sin(pose.heading_rad))
         fw_s_row = np.maximum(fw_s_row, 1e-3)
-        # lateral footprint |grad d|_1 of a pixel (finite differences, every other column)
-        fw = torch.empty_like(s_half)
-        torch.sub(half_d[:, 1:], half_d[:, :-1], out=fw[:, :-1])
-        fw[:, -1] = fw[:, -2]
-        fw.abs_().mul_(0.5)
-        dv = torch.empty_like(s_half)
-        torch.sub(half_d[1:], half_d[:-1], out=dv[:-1])
-        dv[-1] = dv[-2]
-        fw.add_(dv.abs_()).clamp_(min=1e-4)
-        del dv
+        # lateral footprint |grad d|_1 of a pixel, one per run of GEOMETRY_STEP columns
+        # (d is interpolated linearly along a run: its column step is the run's)
+        fw_runs = _lateral_footprint_runs(d_c)
         # -- the cross-section: colour, paint and mask values by d (and by d on the raised
         #    plane where the ray meets it beyond a kerb); one level-0 index per pixel, the
         #    raised plane's where the ray meets it (its id table holds 0: not a lane)
         base = di.to(torch.int32)
+        base_np = base.numpy()
         if raised is not None:
-            base_np = base.numpy()
             cv2.add(base_np, cs.raised_offset, dst=base_np, mask=raised, dtype=cv2.CV_32S)
         ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
-        idx = base.add_(_double_columns(cs.level(fw), W))
+        # the mip level of the lateral footprint, constant along a run of columns
+        cv2.add(base_np, _repeat_columns(cs.level_np(fw_runs), GEOMETRY_STEP, W), dst=base_np)
+        idx = base
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
-        s_world = s_half.add_(pose.s_m)
+        # along the road (dashes, textures, shading) every other column is enough
+        snow, shaded, rain = (cond.get(k, 0.0) for k in ("snow", "shadow", "rain"))
+        s_world = half_d = fw = None
+        if cs.dash_pattern is not None or snow or shaded:
+            s_world = torch.from_numpy(_interpolate_columns(s_c, W, 2)).add_(pose.s_m)
+        if snow or shaded or rain:
+            half_d = torch.from_numpy(_interpolate_columns(d_c, W, 2))
+            fw = torch.from_numpy(_repeat_columns(fw_runs.astype(np.float32),
+                                                  GEOMETRY_STEP // 2, half_d.shape[1]))
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
         white = cs.lookup(idx, "solid")
         dash_half = dash = None
@@ -361,9 +363,10 @@ class VariedRenderer(Renderer):
         wtex = self.wtex
         wlev = wtex.level_for_footprint(2.0 * fp)
         per_texel = ((1.0 / wtex.texel_m) / 2.0 ** wlev)[:, None]
-        texels = wtex.sample_maps(
-            _interpolate_columns((s_c + pose.s_m % wtex.period_s_m) * per_texel - 0.5, W, 2),
-            _interpolate_columns((d_c + wtex.d_origin_m) * per_texel - 0.5, W, 2), wlev)
+        tex_c = np.empty(d_c.shape + (2,), np.float32)      # (x, y) = (d, s) texels
+        tex_c[..., 0] = (d_c + wtex.d_origin_m) * per_texel - 0.5
+        tex_c[..., 1] = (s_c + pose.s_m % wtex.period_s_m) * per_texel - 0.5
+        texels = wtex.sample_map(_interpolate_columns(tex_c, W, 2), wlev)
         grain, wear, surf, shadow = cv2.split(texels)
         del texels
         half_s = s_world
@@ -377,7 +380,6 @@ class VariedRenderer(Renderer):
         del grain, surf, shadow
         # -- paint wear (the world's and the worn condition's) and snow cover
         worn = cond.get("worn", 0.0)
-        snow = cond.get("snow", 0.0)
         # (worn:k asks for at least the condition's wear: the world may have more)
         fade_p = max(look.paint_fade, fxs.worn_fade * worn)
         patchy = max(look.paint_patchy, fxs.worn_patchy * worn)
@@ -403,11 +405,11 @@ class VariedRenderer(Renderer):
                 max=self.tex.n_levels - 1))
             del packed, cover
         road = None
-        if cond.get("shadow") or cond.get("rain"):
+        if shaded or rain:
             road = self._road_cover(layout, half_d, fw, raised, step=2)
-            if cond.get("shadow"):
+            if shaded:
                 self._shadows(spec, s_world, half_d, ifw_s, shade, layout)
-            if cond.get("rain"):
+            if rain:
                 shade.sub_(road * (fxs.rain_wet_darkening * min(cond["rain"], 1.0)))
         hz = self._haze_rows(spec, z_row)
         if hz is not None and not snow:
@@ -730,3 +732,26 @@ def _object_noise(h: int, w: int) -> torch.Tensor:
     hh, ww = 1 << int(math.ceil(math.log2(h))), 1 << int(math.ceil(math.log2(w)))
     n = fractal_noise(rng, (hh, ww), 1.0, (1.0, 3.0, 9.0), (1.0, 0.8, 0.5))
     return torch.from_numpy(np.clip(n[:h, :w], -2.5, 2.5).astype(np.float32))
+
+
+def _lateral_footprint_runs(d_c: np.ndarray) -> np.ndarray:
+    """Lateral footprint ``|grad d|_1`` (metres, (h, n - 1) float64) of the pixels of each
+    run of GEOMETRY_STEP columns from ``d_c`` (h, n) at the runs' end columns: the run's
+    column step plus the mean of its ends' row steps (the last row repeats the one
+    above)."""
+    fw = np.abs(np.diff(d_c, axis=1))
+    fw *= 1.0 / GEOMETRY_STEP
+    if d_c.shape[0] > 1:
+        dv = np.empty_like(d_c)
+        np.subtract(d_c[1:], d_c[:-1], out=dv[:-1])
+        dv[-1] = dv[-2]
+        np.abs(dv, out=dv)
+        fw += 0.5 * (dv[:, :-1] + dv[:, 1:])
+    return np.maximum(fw, 1e-4, out=fw)
+
+
+def _repeat_columns(x: np.ndarray, times: int, width: int) -> np.ndarray:
+    """(h, n) -> (h, width) view, each column ``times`` times (OpenCV's nearest resize by
+    an exact factor; ``width`` <= n times)."""
+    return cv2.resize(x, (x.shape[1] * times, x.shape[0]),
+                      interpolation=cv2.INTER_NEAREST)[:, :width]
