@@ -329,14 +329,13 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
             fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
             if to_obj[i]:
                 fillp(obj, [pts], materials[i], line8, SUBPIXEL_BITS)
-    tex = [H, 0, W, 0]
-    for i in (i for i, t in enumerate(textured) if t):
-        pts = polys[i]
-        lo, hi = pts.min(axis=0) >> SUBPIXEL_BITS, pts.max(axis=0) >> SUBPIXEL_BITS
-        tex = [min(tex[0], lo[1]), max(tex[1], hi[1] + 1), min(tex[2], lo[0]),
-               max(tex[3], hi[0] + 1)]
-    return (max(int(tex[0]), 0), min(int(tex[1]), H), max(int(tex[2]), 0),
-            min(int(tex[3]), W))
+    tex_pts = [polys[i] for i, t in enumerate(textured) if t]
+    if not tex_pts:
+        return 0, 0, 0, 0
+    tex_pts = np.concatenate(tex_pts)
+    lo, hi = tex_pts.min(axis=0) >> SUBPIXEL_BITS, tex_pts.max(axis=0) >> SUBPIXEL_BITS
+    return (max(int(lo[1]), 0), min(int(hi[1]) + 1, H), max(int(lo[0]), 0),
+            min(int(hi[0]) + 1, W))
 
 
 def _to_camera(V: np.ndarray, pose: RoadPose, cam_h: float, R: np.ndarray) -> np.ndarray:

@@ -313,7 +313,9 @@ class VariedRenderer(Renderer):
         di_np = _interpolate_columns(np.clip(cs.to_index(d_c), 0.0, top), W, 1)
         raised = None          # (h, W) uint8, 255 where the ray meets the raised plane
         if d1_c is not None:
-            d1i = _interpolate_columns(np.clip(cs.to_index(d1_c), 0.0, top), W, 1)
+            # (the raised plane's index with its tables' offset: one level-0 index below)
+            d1i = _interpolate_columns(np.clip(cs.to_index(d1_c), 0.0, top)
+                                       + cs.raised_offset, W, 1)
             raised = cv2.bitwise_not(cv2.inRange(d1i, *self._road_plane_range))
             cv2.copyTo(d1i, raised, di_np)
             del d1i
@@ -331,8 +333,6 @@ class VariedRenderer(Renderer):
         #    raised plane's where the ray meets it (its id table holds 0: not a lane)
         base = di.to(torch.int32)
         base_np = base.numpy()
-        if raised is not None:
-            cv2.add(base_np, cs.raised_offset, dst=base_np, mask=raised, dtype=cv2.CV_32S)
         ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
         # the mip level of the lateral footprint, constant along a run of columns
         cv2.add(base_np, _repeat_columns(cs.level_np(fw_runs), GEOMETRY_STEP, W), dst=base_np)
@@ -684,14 +684,15 @@ def _kill_lut(paint_lut: np.ndarray) -> np.ndarray:
 
 
 def _road_plane_range(cs: CrossSection, layout) -> tuple[float, float]:
-    """Bounds for ``cv2.inRange`` on the raised plane's float32 index: a ray stays on the
-    road plane strictly between the kerbs (``d1 > left kerb``, ``d1 < right kerb``)."""
+    """Bounds for ``cv2.inRange`` on the raised plane's float32 index (plus the raised
+    tables' offset): a ray stays on the road plane strictly between the kerbs
+    (``d1 > left kerb``, ``d1 < right kerb``)."""
     if max(int(cs.ids.max()), int(np.max(np.nonzero(cs.paint_lut)[0], initial=0))) >= 64:
         raise ValueError("the varied renderer packs lane ids below 64")
     big = float(np.finfo(np.float32).max)
     lo, hi = -big, big
     for kerb in layout.kerbs:
-        kb = np.float32(cs.to_index(kerb.offset_m))
+        kb = np.float32(cs.to_index(kerb.offset_m) + cs.raised_offset)
         if kerb.side > 0:
             hi = min(hi, float(np.nextafter(kb, np.float32(-np.inf))))
         else:
