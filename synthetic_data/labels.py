@@ -40,10 +40,12 @@ def bev_geometry(scn: Scenario, ground_to_image: np.ndarray) -> tuple[np.ndarray
     mx, my = bev.metres_per_pixel
     bev_to_ground = np.array([[mx, 0.0, -mx * w / 2.0], [0.0, -my, bev.z_near_m + my * h],
                               [0.0, 0.0, 1.0]])
-    image_to_bev = np.linalg.inv(ground_to_image @ bev_to_ground)
+    bev_to_image = ground_to_image @ bev_to_ground
+    image_to_bev = np.linalg.inv(bev_to_image)
     image_to_bev /= image_to_bev[2, 2]
     dst = default_dst_points(bev.bev_size)
-    p = np.c_[dst, np.ones(len(dst))] @ np.linalg.inv(image_to_bev).T
+    # (the inverse of image_to_bev up to its scale, which the division cancels)
+    p = np.c_[dst, np.ones(len(dst))] @ bev_to_image.T
     return image_to_bev, p[:, :2] / p[:, 2:3], dst
 
 
@@ -191,43 +193,56 @@ def _polylines_batch(scn: Scenario, spec: FrameSpec, bounds, r: Rendered,
     if r.paint_alpha is not None:
         alpha_ok = r.paint_alpha[iy, ix] >= effects.paint_visible_alpha + 0.1
         ok &= alpha_ok | ~paint[:, None]
-    step = road.label_row_step_px
-    out = []
-    for j in range(n_b):
-        pts = _crossings(ok[j], px[j], py[j], bottom, step, W, r,
-                         effects if paint[j] else None)
-        out.append((pts, coeffs[j]))
-    return out
+    pts = _crossings_batch(ok, px, py, bottom, road.label_row_step_px, W, r,
+                           effects.paint_visible_alpha + 0.1, paint)
+    return list(zip(pts, coeffs, strict=True))
 
 
-def _crossings(ok, px, py, bottom, step, W, r: Rendered, effects) -> list[list[float]]:
-    """The nearest crossing of every ``step``-th row by the visible segments of a line."""
-    both = ok[:-1] & ok[1:]
-    y0, y1 = py[:-1], py[1:]
-    seg = np.nonzero(both & (y0 != y1))[0]
+def _crossings_batch(ok, px, py, bottom, step, W, r: Rendered, alpha_min: float,
+                     paint: np.ndarray) -> list[list[list[float]]]:
+    """The nearest crossing of every ``step``-th row by the visible segments of each line
+    (``ok``, ``px``, ``py``: (lines, samples)), all lines at once; not behind an occluder,
+    and for ``paint`` (lines,) lines where paint is left (``r.paint_alpha >= alpha_min``).
+    """
+    n_b = ok.shape[0]
+    both = ok[:, :-1] & ok[:, 1:]
+    y0, y1 = py[:, :-1], py[:, 1:]
+    line, seg = np.nonzero(both & (y0 != y1))
+    out: list[list[list[float]]] = [[] for _ in range(n_b)]
     if not len(seg):
-        return []
-    lo = np.minimum(y0[seg], y1[seg])
-    hi = np.maximum(y0[seg], y1[seg])
+        return out
+    a0, a1 = y0[line, seg], y1[line, seg]
+    lo, hi = np.minimum(a0, a1), np.maximum(a0, a1)
     k_lo = np.maximum(np.ceil((bottom - hi) / step).astype(np.int64), 0)
     k_hi = np.minimum(np.floor((bottom - lo) / step).astype(np.int64), int(bottom // step))
     n = np.maximum(k_hi - k_lo + 1, 0)
-    if not n.sum():
-        return []
-    seg_k = np.repeat(seg, n)
-    ks = np.repeat(k_lo, n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
-    ks_u, first = np.unique(ks, return_index=True)
-    i = seg_k[first]
-    row = bottom - step * ks_u.astype(np.float64)
-    t = (row - y0[i]) / (y1[i] - y0[i])
-    x_k = px[i] + t * (px[i + 1] - px[i])
+    total = int(n.sum())
+    if not total:
+        return out
+    ks = np.repeat(k_lo, n) + (np.arange(total) - np.repeat(np.cumsum(n) - n, n))
+    # the nearest crossing of a row: its first segment along the line (segments are in
+    # order within each line, lines one after the other)
+    kmax = int(bottom // step) + 1
+    _, first = np.unique(np.repeat(line, n) * kmax + ks, return_index=True)
+    j = np.repeat(line, n)[first]
+    i = np.repeat(seg, n)[first]
+    row = bottom - step * ks[first].astype(np.float64)
+    t = (row - py[j, i]) / (py[j, i + 1] - py[j, i])
+    x_k = px[j, i] + t * (px[j, i + 1] - px[j, i])
     H = r.occluded.shape[0]
     jx = np.clip(np.rint(x_k), 0, W - 1).astype(np.int64)
     jy = np.clip(row.astype(np.int64), 0, H - 1)
     keep = ~r.occluded[jy, jx]
-    if effects is not None and r.paint_alpha is not None:
-        keep &= r.paint_alpha[jy, jx] >= effects.paint_visible_alpha + 0.1
-    return [[round(float(a), 2), float(b)] for a, b in zip(x_k[keep], row[keep], strict=True)]
+    if r.paint_alpha is not None and paint.any():
+        keep &= ~paint[j] | (r.paint_alpha[jy, jx] >= alpha_min)
+    j, x_k, row = j[keep], x_k[keep], row[keep]
+    xs, rs = x_k.tolist(), row.tolist()
+    bounds = np.searchsorted(j, np.arange(n_b + 1))
+    for b in range(n_b):
+        a, e = bounds[b], bounds[b + 1]
+        if e > a:
+            out[b] = [[round(x, 2), y] for x, y in zip(xs[a:e], rs[a:e], strict=True)]
+    return out
 
 
 def build_label(scn: Scenario, spec: FrameSpec, r: Rendered, frame: int, seed: int,

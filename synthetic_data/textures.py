@@ -244,17 +244,6 @@ class MipTexture:
         i_s.add_(i_d).add_(self.offsets[lv.reshape(-1)].view(lv.shape))
         return torch.index_select(self.flat, 0, i_s.reshape(-1)).view(i_s.shape)
 
-    def sample_map(self, xy: np.ndarray, levels: np.ndarray) -> np.ndarray:
-        """:meth:`sample_maps` with the two texel maps as one (h, w, 2) float32 map, ``x``
-        the ``d`` map and ``y`` the ``s`` map (OpenCV's own map format: one remap input)."""
-        h, w = xy.shape[:2]
-        out = np.empty((h, w, 4), np.uint8)
-        starts = np.flatnonzero(np.diff(levels, prepend=-1))
-        for a, b in zip(starts, np.append(starts[1:], h), strict=True):
-            cv2.remap(self.level_images[int(levels[a])], xy[a:b], None,
-                      cv2.INTER_NEAREST, dst=out[a:b], borderMode=cv2.BORDER_WRAP)
-        return out
-
     def sample_maps(self, s_m: np.ndarray, d_m: np.ndarray, levels: np.ndarray) -> np.ndarray:
         """The four channels (h, w, 4) uint8 of the texels at road coordinates given as
         texel maps: ``s_m``, ``d_m`` (h, w) float32 are ``s / texel`` and

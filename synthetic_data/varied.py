@@ -363,10 +363,9 @@ class VariedRenderer(Renderer):
         wtex = self.wtex
         wlev = wtex.level_for_footprint(2.0 * fp)
         per_texel = ((1.0 / wtex.texel_m) / 2.0 ** wlev)[:, None]
-        tex_c = np.empty(d_c.shape + (2,), np.float32)      # (x, y) = (d, s) texels
-        tex_c[..., 0] = (d_c + wtex.d_origin_m) * per_texel - 0.5
-        tex_c[..., 1] = (s_c + pose.s_m % wtex.period_s_m) * per_texel - 0.5
-        texels = wtex.sample_map(_interpolate_columns(tex_c, W, 2), wlev)
+        texels = wtex.sample_maps(
+            _interpolate_columns((s_c + pose.s_m % wtex.period_s_m) * per_texel - 0.5, W, 2),
+            _interpolate_columns((d_c + wtex.d_origin_m) * per_texel - 0.5, W, 2), wlev)
         grain, wear, surf, shadow = cv2.split(texels)
         del texels
         half_s = s_world
