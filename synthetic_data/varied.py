@@ -345,7 +345,7 @@ class VariedRenderer(Renderer):
             s_world = torch.from_numpy(_interpolate_columns(s_c, W, 2)).add_(pose.s_m)
         if snow or shaded or rain:
             half_d = torch.from_numpy(_interpolate_columns(d_c, W, 2))
-            fw = torch.from_numpy(_repeat_columns(fw_runs.astype(np.float32),
+            fw = torch.from_numpy(_repeat_columns(fw_runs,
                                                   GEOMETRY_STEP // 2, half_d.shape[1]))
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
         white = cs.lookup(idx, "solid")
@@ -372,8 +372,14 @@ class VariedRenderer(Renderer):
         # (each surface's grain amplitude and texture weight are baked into the texture)
         # shade = (1 + (grain - 128) fade) (surface / 128) (1 - shadow darkness / 255)
         fade = self._grain_fade(z_row, fw_s_row)[:, None] / GRAIN_SCALE
-        shade = torch.addcmul(torch.from_numpy(1.0 - 128.0 * fade),
-                              torch.from_numpy(grain).to(torch.float32), torch.from_numpy(fade))
+        hz = self._haze_rows(spec, z_row)
+        # (1 - haze) per row scales the shade (not under snow, which fogs the colour, nor
+        # under rain, which darkens the shade first): folded into the grain's row terms
+        haze_in_shade = hz is not None and not snow and not rain
+        keep = (1.0 - hz.numpy())[:, None] if haze_in_shade else np.float32(1.0)
+        shade = torch.addcmul(torch.from_numpy(keep - 128.0 * fade * keep),
+                              torch.from_numpy(grain).to(torch.float32),
+                              torch.from_numpy(fade * keep))
         shade.mul_(torch.from_numpy(cv2.LUT(surf, _SURFACE_LUT)))
         shade.mul_(torch.from_numpy(cv2.LUT(shadow, self._shadow_lut)))
         del grain, surf, shadow
@@ -410,8 +416,7 @@ class VariedRenderer(Renderer):
                 self._shadows(spec, s_world, half_d, ifw_s, shade, layout)
             if rain:
                 shade.sub_(road * (fxs.rain_wet_darkening * min(cond["rain"], 1.0)))
-        hz = self._haze_rows(spec, z_row)
-        if hz is not None and not snow:
+        if hz is not None and not snow and not haze_in_shade:
             # (1 - haze) per row, on the half columns before they are doubled
             shade.mul_(torch.sub(1.0, hz)[:, None])
         shade = _double_columns(shade, W)
@@ -735,19 +740,20 @@ def _object_noise(h: int, w: int) -> torch.Tensor:
 
 
 def _lateral_footprint_runs(d_c: np.ndarray) -> np.ndarray:
-    """Lateral footprint ``|grad d|_1`` (metres, (h, n - 1) float64) of the pixels of each
+    """Lateral footprint ``|grad d|_1`` (metres, (h, n - 1) float32) of the pixels of each
     run of GEOMETRY_STEP columns from ``d_c`` (h, n) at the runs' end columns: the run's
     column step plus the mean of its ends' row steps (the last row repeats the one
     above)."""
+    d_c = d_c.astype(np.float32)      # (it only chooses mip levels)
     fw = np.abs(np.diff(d_c, axis=1))
-    fw *= 1.0 / GEOMETRY_STEP
+    fw *= np.float32(1.0 / GEOMETRY_STEP)
     if d_c.shape[0] > 1:
         dv = np.empty_like(d_c)
         np.subtract(d_c[1:], d_c[:-1], out=dv[:-1])
         dv[-1] = dv[-2]
         np.abs(dv, out=dv)
-        fw += 0.5 * (dv[:, :-1] + dv[:, 1:])
-    return np.maximum(fw, 1e-4, out=fw)
+        fw += np.float32(0.5) * (dv[:, :-1] + dv[:, 1:])
+    return np.maximum(fw, np.float32(1e-4), out=fw)
 
 
 def _repeat_columns(x: np.ndarray, times: int, width: int) -> np.ndarray:
@@ -755,3 +761,4 @@ def _repeat_columns(x: np.ndarray, times: int, width: int) -> np.ndarray:
     an exact factor; ``width`` <= n times)."""
     return cv2.resize(x, (x.shape[1] * times, x.shape[0]),
                       interpolation=cv2.INTER_NEAREST)[:, :width]
+
