@@ -68,7 +68,7 @@ def lateral_only(qt: np.ndarray, qn: np.ndarray, k: float) -> np.ndarray:
     return r2
 
 
-GEOMETRY_STEP = 8     # columns between exact road coordinates (interpolated between)
+GEOMETRY_STEP = 16    # columns between exact road coordinates (interpolated between)
 
 
 def _interpolate_columns(x: np.ndarray, width: int, every: int) -> np.ndarray:
@@ -286,8 +286,9 @@ class VariedRenderer(Renderer):
             w_raw_band = (vb * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] \
                 + (self.u * float(Hf[2, 0]))[None]
         # the road coordinates of every GEOMETRY_STEP-th column, interpolated: along a row
-        # they are smooth (under 0.5 mm off within 60 m, 5 mm at 150 m where a pixel is
-        # 20 cm wide), and the interpolation costs a fraction of the exact formulas
+        # they are smooth (every 16th column: d under 2.5 mm off within 60 m, 2 cm at 150 m
+        # where a pixel is 20 cm wide), and the interpolation costs a fraction of the
+        # exact formulas
         cols = self.coarse_u
         vd = np.arange(r0, self.H, dtype=np.float64)[:, None]
         w = vd * Hf[2, 1] + Hf[2, 2] + cols * Hf[2, 0]
