@@ -378,11 +378,13 @@ class VariedRenderer(Renderer):
         # under rain, which darkens the shade first): folded into the grain's row terms
         haze_in_shade = hz is not None and not snow and not rain
         keep = (1.0 - hz.numpy())[:, None] if haze_in_shade else np.float32(1.0)
-        shade = torch.addcmul(torch.from_numpy(keep - 128.0 * fade * keep),
-                              torch.from_numpy(grain).to(torch.float32),
-                              torch.from_numpy(fade * keep))
-        shade.mul_(torch.from_numpy(cv2.LUT(surf, _SURFACE_LUT)))
-        shade.mul_(torch.from_numpy(cv2.LUT(shadow, self._shadow_lut)))
+        # (numpy and OpenCV: on these half-width planes torch's per-call cost is a share)
+        shade_np = grain.astype(np.float32)
+        shade_np *= fade * keep
+        shade_np += keep - 128.0 * fade * keep
+        cv2.multiply(shade_np, cv2.LUT(surf, _SURFACE_LUT), dst=shade_np)
+        cv2.multiply(shade_np, cv2.LUT(shadow, self._shadow_lut), dst=shade_np)
+        shade = torch.from_numpy(shade_np)
         del grain, surf, shadow
         # -- paint wear (the world's and the worn condition's) and snow cover
         worn = cond.get("worn", 0.0)
