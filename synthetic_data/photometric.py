@@ -74,14 +74,17 @@ class CameraResponse:
         # back as 0-2 instead of 0); the stages write into buffers kept between frames
         a, b = self._buffers(out.shape)
         cv2.convertScaleAbs(out.numpy(), dst=a)
-        cv2.LUT(a, self.lut, dst=b)
-        img = b
         p = self.p
-        if p.blur_sigma_px > 0.3:
+        blur = p.blur_sigma_px > 0.3
+        # (the caller keeps the frame: the last stage writes a new array, not a buffer)
+        last = p.codec == "none"
+        img = cv2.LUT(a, self.lut) if last and not blur else cv2.LUT(a, self.lut, dst=b)
+        if blur:
             k = 3 if p.blur_sigma_px <= 0.8 else 5
-            img = cv2.GaussianBlur(b, (k, k), p.blur_sigma_px, dst=a)
-        if p.codec == "none":
-            return img.copy()          # the caller keeps the frame: not the buffer
+            img = (cv2.GaussianBlur(img, (k, k), p.blur_sigma_px) if last else
+                   cv2.GaussianBlur(img, (k, k), p.blur_sigma_px, dst=a))
+        if last:
+            return img
         if p.codec == "jpeg":
             img = _jpeg(img, p.quality)
         elif p.codec == "video":

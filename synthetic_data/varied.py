@@ -352,7 +352,8 @@ class VariedRenderer(Renderer):
         white = cs.lookup(idx, "solid")
         dash_half = dash = None
         if cs.dash_pattern is not None:
-            dash_half = self._dash_coverage(s_world, cs.dash_pattern, ifw_s, fw_s_row)
+            dash_half = torch.from_numpy(_dash_coverage_np(s_world.numpy(), cs.dash_pattern,
+                                                           ifw_s.numpy(), fw_s_row))
             dash = cs.lookup(idx, "dash")
         yellow = cs.lookup(idx, "yellow") if cs.has_yellow else None
         del idx
@@ -765,3 +766,26 @@ def _repeat_columns(x: np.ndarray, times: int, width: int) -> np.ndarray:
     return cv2.resize(x, (x.shape[1] * times, x.shape[0]),
                       interpolation=cv2.INTER_NEAREST)[:, :width]
 
+
+def _dash_coverage_np(s_world: np.ndarray, m, ifw_s: np.ndarray,
+                      fw_s_row: np.ndarray) -> np.ndarray:
+    """:meth:`Renderer._dash_coverage` in numpy (float32 (h, w) from ``s_world`` (h, w) and
+    ``ifw_s`` (h, 1)): the same steps, at a fraction of torch's per-call cost."""
+    period = m.dash_m + m.gap_m
+    start = m.phase_m + m.dash_m / 2 - 0.5 * period
+    psi = s_world - np.float32(start - 1000.0 * period)
+    psi *= np.float32(1.0 / period)
+    psi -= np.floor(psi)                      # (positive: frac)
+    psi -= np.float32(0.5)
+    np.abs(psi, out=psi)
+    psi *= np.float32(-period)
+    psi += np.float32(m.dash_m / 2)
+    psi *= ifw_s
+    psi += np.float32(0.5)
+    cov = np.clip(psi, 0.0, 1.0, out=psi)
+    far = np.clip(fw_s_row / period * 2.0 - 1.0, 0.0, 1.0)
+    if far.max() > 0:
+        k = far.astype(np.float32)[:, None]
+        cov *= 1.0 - k
+        cov += k * np.float32(m.dash_m / period)
+    return cov
