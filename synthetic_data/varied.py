@@ -25,7 +25,6 @@ import math
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from synthetic_data.conditions import DEFAULT_EFFECTS, Effects
 from synthetic_data.cross_section import CrossSection
@@ -37,8 +36,6 @@ from synthetic_data.renderer import (
     Rendered,
     Renderer,
     camera_matrix,
-    ground_to_image,
-    rotation,
 )
 from synthetic_data.road import road_affine, road_to_ground
 from synthetic_data.scenarios import Scenario
@@ -52,55 +49,93 @@ from synthetic_data.traffic import Car, car_shapes, movers_at
 from synthetic_data.world import World
 
 
-def lateral_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
-    """``d`` of :func:`~synthetic_data.road.local_to_road` without ``s`` (may return qn)."""
+def lateral_only(qt: np.ndarray, qn: np.ndarray, k: float) -> np.ndarray:
+    """``d`` of :func:`~synthetic_data.road.local_to_road` without ``s`` (float64 numpy;
+    may return qn). The coarse grid is small: numpy's per-call cost is a fraction of
+    torch's."""
     if k == 0.0:
         return qn
-    r2 = torch.mul(qn, qn).addcmul_(qt, qt)
-    den = torch.mul(r2, k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
-    return r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
+    r2 = qn * qn
+    r2 += qt * qt
+    den = r2 * (k * k)
+    den += qn * (-2.0 * k)
+    den += 1.0
+    np.sqrt(den, out=den)
+    den += 1.0
+    r2 *= -k
+    r2 += qn * 2.0
+    r2 /= den
+    return r2
 
 
-GEOMETRY_STEP = 8     # columns between exact road coordinates (interpolated between)
+GEOMETRY_STEP = 16    # columns between exact road coordinates (interpolated between)
 
 
-def _interpolate_columns(x: torch.Tensor, width: int, every: int) -> torch.Tensor:
+def _interpolate_columns(x: np.ndarray, width: int, every: int) -> np.ndarray:
     """(h, n) values at columns 0, GEOMETRY_STEP, ... -> (h, ceil(width / every)) float32
-    values at columns 0, every, 2 every, ... (linear)."""
-    n = x.shape[1]
-    span = (n - 1) * GEOMETRY_STEP
-    out = F.interpolate(x.to(torch.float32)[None], size=span // every + 1, mode="linear",
-                        align_corners=True)[0]
-    return out[:, :(width + every - 1) // every].contiguous()
+    values at columns 0, every, 2 every, ... (linear; OpenCV's affine warp by an exact
+    1 / 8 or 1 / 4 step, a fraction of the cost of torch's 1-D upsampling)."""
+    src = x.astype(np.float32)
+    m = np.array([[every / GEOMETRY_STEP, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    return cv2.warpAffine(src, m, ((width + every - 1) // every, src.shape[0]),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
 
 
-def lateral_pair(qt: torch.Tensor, qn: torch.Tensor, k: float, e: float | None,
-                 offset_m: float) -> tuple[torch.Tensor, torch.Tensor | None]:
+def lateral_pair(qt: np.ndarray, qn: np.ndarray, k: float, e: float | None,
+                 offset_m: float) -> tuple[np.ndarray, np.ndarray | None]:
     """``d`` of the ground point and, when ``e`` is given, of the point ``(1 - e)`` of the
     way to it from the camera's foot (``offset_m`` right of the centre-line), sharing the
     work: ``qt1 = (1 - e) qt``, ``qn1 = (1 - e) qn + e offset``, so
-    ``|q1|^2 = (1 - e)^2 |q|^2 + 2 e (1 - e) offset qn + (e offset)^2``."""
+    ``|q1|^2 = (1 - e)^2 |q|^2 + 2 e (1 - e) offset qn + (e offset)^2`` (float64 numpy)."""
     if e is None:
         return lateral_only(qt, qn, k), None
     f, eo = 1.0 - e, e * offset_m
     if k == 0.0:
-        return qn, torch.mul(qn, f).add_(eo)
-    r2 = torch.mul(qn, qn).addcmul_(qt, qt)
-    r2b = torch.mul(r2, f * f).add_(qn, alpha=2.0 * f * eo).add_(eo * eo)
+        return qn, qn * f + eo
+    r2 = qn * qn
+    r2 += qt * qt
+    r2b = r2 * (f * f)
+    r2b += qn * (2.0 * f * eo)
+    r2b += eo * eo
     # d1 = (2 qn1 - k |q1|^2) / (1 + sqrt(1 - 2 k qn1 + k^2 |q1|^2))
-    den1 = torch.mul(r2b, k * k).add_(qn, alpha=-2.0 * k * f).add_(1.0 - 2.0 * k * eo)
-    den1.sqrt_().add_(1.0)
-    d1 = r2b.mul_(-k).add_(qn, alpha=2.0 * f).add_(2.0 * eo).div_(den1)
-    den = den1.copy_(r2).mul_(k * k).add_(qn, alpha=-2.0 * k).add_(1.0).sqrt_().add_(1.0)
-    d = r2.mul_(-k).add_(qn, alpha=2.0).div_(den)
-    return d, d1
+    den1 = r2b * (k * k)
+    den1 += qn * (-2.0 * k * f)
+    den1 += 1.0 - 2.0 * k * eo
+    np.sqrt(den1, out=den1)
+    den1 += 1.0
+    r2b *= -k
+    r2b += qn * (2.0 * f)
+    r2b += 2.0 * eo
+    r2b /= den1
+    den = r2 * (k * k)
+    den += qn * (-2.0 * k)
+    den += 1.0
+    np.sqrt(den, out=den)
+    den += 1.0
+    r2 *= -k
+    r2 += qn * 2.0
+    r2 /= den
+    return r2, r2b
 
 
-def arc_only(qt: torch.Tensor, qn: torch.Tensor, k: float) -> torch.Tensor:
-    """``s`` of :func:`~synthetic_data.road.local_to_road` without ``d`` (consumes both)."""
+def arc_only(qt: np.ndarray, qn: np.ndarray, k: float) -> np.ndarray:
+    """``s`` of :func:`~synthetic_data.road.local_to_road` without ``d`` (float64 numpy)."""
     if k == 0.0:
         return qt
-    return torch.atan2(qt.mul_(k), qn.mul_(-k).add_(1.0)).mul_(1.0 / k)
+    return np.arctan2(qt * k, 1.0 - k * qn) * (1.0 / k)
+
+
+def _rotation(pitch: float, yaw: float, roll: float) -> np.ndarray:
+    """:func:`lanetorch.geometry.camera.rotation_level_to_camera` in numpy (3, 3) float64:
+    the same products (the labels' homographies are tested against lanetorch's)."""
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cr, sr = math.cos(roll), math.sin(roll)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])
+    ry = np.array([[cy, 0.0, -sy], [0.0, 1.0, 0.0], [sy, 0.0, cy]])
+    rz = np.array([[cr, sr, 0.0], [-sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ rx @ ry
 
 
 def sequence_scenario(scn: Scenario, world: World) -> Scenario:
@@ -126,7 +161,21 @@ class VariedRenderer(Renderer):
         self.response = CameraResponse(world.photometric, c.image_size, c.cx, c.cy)
         self.c_white = torch.tensor(look.white)
         self.c_yellow = torch.tensor(look.yellow)
+        self.c_white_f = tuple(float(x) for x in self.c_white)
+        self._white_end = [torch.tensor(x) for x in self.c_white_f]   # lerp's end (0-d)
+        self.c_yellow_f = tuple(float(x) for x in self.c_yellow)
+        cs = self.cs
+        # the id table over both planes' level-0 indices (the raised plane holds no lane)
+        self._ids_both = torch.zeros(cs.raised_offset + cs.n, dtype=torch.uint8)
+        self._ids_both[:cs.n] = cs.ids
+        self._kill_lut = _kill_lut(cs.paint_lut)
+        self._road_plane_range = _road_plane_range(cs, world.layout)
+        self._shadow_lut = (1.0 - np.arange(256, dtype=np.float32)
+                            * np.float32(world.sun.shadow_darkness / 255.0))
         self.K = camera_matrix(self.scn)
+        # road (X, Z, 1) -> level-frame point (X, height, Z), as lanetorch's ground_to_image
+        self._ground_basis = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, self.scn.camera.height_m],
+                                       [0.0, 1.0, 0.0]])
         self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
         self.fine_noise = _fine_noise(self.H + self.pad, self.W + self.pad)
         light = world.sun.lighting
@@ -135,8 +184,8 @@ class VariedRenderer(Renderer):
         self._condition_cars: dict = {}
         self._out = torch.empty((self.H, self.W, 3), dtype=torch.float32)
         self._planes = torch.empty((3, self.H, self.W), dtype=torch.float32)
-        self.coarse_u = torch.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
-                                     dtype=torch.float64)
+        self.coarse_u = np.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
+                                  dtype=np.float64)[None]
         self._obj = np.zeros((self.H, self.W), dtype=np.uint8)
 
     # ------------------------------------------------------------------ overrides
@@ -174,18 +223,20 @@ class VariedRenderer(Renderer):
         scn = self.scn
         c = scn.camera
         W, H = self.W, self.H
-        R = rotation(spec.pitch, spec.yaw, spec.roll)
-        Hgi = ground_to_image(scn, spec.pitch, spec.yaw, spec.roll, R)
+        R = _rotation(spec.pitch, spec.yaw, spec.roll)
+        Hgi = self.K @ R @ self._ground_basis
         Hig = np.linalg.inv(Hgi)
         r0, r1 = self._rows_geometry(Hig)
         horizon_row = c.cy - c.fy * math.tan(spec.pitch)
         sky_rows = self._sky_rows(horizon_row, spec)
         out = self._out          # the float image is kept between frames (no page faults)
-        out[:r0] = sky_rows[:r0, None, :]
+        if r0 > 0:               # (OpenCV's resize repeats a column at half torch's cost)
+            cv2.resize(sky_rows[:r0].numpy()[:, None, :], (W, r0), dst=out[:r0].numpy(),
+                       interpolation=cv2.INTER_NEAREST)
         mask = torch.zeros((H, W), dtype=torch.uint8)
-        alpha_full = ego = None
+        paint_alpha = areas = None
         if r0 < H:
-            alpha_full, ego = self._ground(spec, Hgi, Hig, r0, r1, sky_rows, out, mask)
+            paint_alpha, areas = self._ground(spec, Hgi, Hig, r0, r1, sky_rows, out, mask)
         self._backdrop(spec, Hig, out)
         obj = self._obj
         obj.fill(0)
@@ -195,7 +246,9 @@ class VariedRenderer(Renderer):
             occluded[H - c.hood_rows_px:] = True
         if spec.bridges:
             self._draw_bridges(spec, R, out, occluded)
-        mask.masked_fill_(occluded, 0)
+        mask_np = mask.numpy()
+        cv2.bitwise_and(mask_np, cv2.compare(occluded.numpy().view(np.uint8), 0, cv2.CMP_EQ),
+                        dst=mask_np)
         self._post_conditions(spec, out, horizon_row)
         oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
         img = self.response.apply(out, self._noise(self.world.photometric.noise_sigma)[
@@ -214,17 +267,17 @@ class VariedRenderer(Renderer):
             idx = rng.integers(0, H * W, n)
             img.reshape(-1, 3)[idx] = ((rng.random(n) < 0.5) * 255).astype(np.uint8)[:, None]
         occ = occluded.numpy()
-        if ego is not None:
-            for area in ego.values():
+        if areas is not None:
+            for area in areas.values():
                 area.occluded = occ
-        return Rendered(img, mask.numpy(), occ, None if alpha_full is None else
-                        alpha_full.numpy(), Hgi, ego)
+        return Rendered(img, mask.numpy(), occ, paint_alpha, Hgi, areas)
 
     def _ground(self, spec: FrameSpec, Hgi: np.ndarray, Hig: np.ndarray, r0: int, r1: int,
                 sky_rows: torch.Tensor, out: torch.Tensor, mask: torch.Tensor):
         scn, fxs, cond, world = self.scn, self.fx, spec.conditions, self.world
         c, look = scn.camera, world.look
         pose, layout = spec.pose, spec.layout
+        W = self.W
         v = self.v[r0:]
         Hf = Hig.astype(np.float64)
         w_raw_band = None
@@ -233,101 +286,119 @@ class VariedRenderer(Renderer):
             w_raw_band = (vb * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] \
                 + (self.u * float(Hf[2, 0]))[None]
         # the road coordinates of every GEOMETRY_STEP-th column, interpolated: along a row
-        # they are smooth (under 0.5 mm off within 60 m, 5 mm at 150 m where a pixel is
-        # 20 cm wide), and the interpolation costs a fraction of the exact formulas
+        # they are smooth (every 16th column: d under 2.5 mm off within 60 m, 2 cm at 150 m
+        # where a pixel is 20 cm wide), and the interpolation costs a fraction of the
+        # exact formulas
         cols = self.coarse_u
-        vd = v.to(torch.float64)
-        w = (vd * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] + (cols * float(Hf[2, 0]))[None]
-        inv_w = w.clamp_(min=W_MIN).reciprocal_()
+        vd = np.arange(r0, self.H, dtype=np.float64)[:, None]
+        w = vd * Hf[2, 1] + Hf[2, 2] + cols * Hf[2, 0]
+        inv_w = np.reciprocal(np.maximum(w, W_MIN, out=w), out=w)
         Q = road_affine(pose) @ Hf
-        qt = ((vd * float(Q[0, 1]) + float(Q[0, 2]))[:, None]
-              + (cols * float(Q[0, 0]))[None]).mul_(inv_w)
-        qn = ((vd * float(Q[1, 1]) + float(Q[1, 2]))[:, None]
-              + (cols * float(Q[1, 0]))[None]).mul_(inv_w)
+        qt = vd * Q[0, 1] + Q[0, 2] + cols * Q[0, 0]
+        qt *= inv_w
+        qn = vd * Q[1, 1] + Q[1, 2] + cols * Q[1, 0]
+        qn *= inv_w
         del inv_w, w
         k = pose.curvature_inv_m
         # across the road: d on the road plane and, beyond the kerbs (one step height per
         # road), d1 on the raised plane, which the ray meets (1 - e) of the way to the road
         e = layout.kerbs[0].height_m / c.height_m if layout.kerbs else None
-        d_c, d1_c = lateral_pair(qt, qn.clone(), k, e, pose.offset_m)
+        d_c, d1_c = lateral_pair(qt, qn, k, e, pose.offset_m)
         s_c = arc_only(qt, qn, k)
         cs = self.cs
-        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res
-        di = _interpolate_columns(cs.to_index(d_c), self.W, 1)
-        d1i = None if d1_c is None else _interpolate_columns(cs.to_index(d1_c), self.W, 1)
-        # along the road (dashes, textures, shading) every other column is enough
-        s_half = _interpolate_columns(s_c, self.W, 2)
-        half_d = _interpolate_columns(d_c, self.W, 2)
-        del qt, qn, d_c, d1_c, s_c
+        # every pixel: d as the cross-section tables' fractional index, (d - d_min) / res,
+        # clamped to the tables (on the coarse columns: an interpolation stays inside);
+        # beyond a kerb, where the ray meets the raised plane, d on that plane (the areas
+        # below leave those pixels out, whatever their d)
+        top = float(cs.n - 1)
+        di_np = _interpolate_columns(np.clip(cs.to_index(d_c), 0.0, top), W, 1)
+        raised = None          # (h, W) uint8, 255 where the ray meets the raised plane
+        if d1_c is not None:
+            # (the raised plane's index with its tables' offset: one level-0 index below)
+            d1i = _interpolate_columns(np.clip(cs.to_index(d1_c), 0.0, top)
+                                       + cs.raised_offset, W, 1)
+            raised = cv2.bitwise_not(cv2.inRange(d1i, *self._road_plane_range))
+            cv2.copyTo(d1i, raised, di_np)
+            del d1i
+        di = torch.from_numpy(di_np)
         rows = np.arange(r0, self.H, dtype=np.float64)
         g = Hf @ np.stack([np.full_like(rows, c.cx), rows, np.ones_like(rows)])
         z_row = g[1] / np.maximum(g[2], W_MIN)
         fw_s_row = np.abs(np.gradient(z_row)) + z_row / c.fx * abs(math.sin(pose.heading_rad))
         fw_s_row = np.maximum(fw_s_row, 1e-3)
-        # lateral footprint |grad d|_1 of a pixel (finite differences, every other column)
-        fw = torch.empty_like(s_half)
-        torch.sub(half_d[:, 1:], half_d[:, :-1], out=fw[:, :-1])
-        fw[:, -1] = fw[:, -2]
-        fw.abs_().mul_(0.5)
-        dv = torch.empty_like(s_half)
-        torch.sub(half_d[1:], half_d[:-1], out=dv[:-1])
-        dv[-1] = dv[-2]
-        fw.add_(dv.abs_()).clamp_(min=1e-4)
-        del dv
+        # lateral footprint |grad d|_1 of a pixel, one per run of GEOMETRY_STEP columns
+        # (d is interpolated linearly along a run: its column step is the run's)
+        fw_runs = _lateral_footprint_runs(d_c)
         # -- the cross-section: colour, paint and mask values by d (and by d on the raised
-        #    plane where the ray meets it beyond a kerb)
-        lv = _double_columns(cs.level(fw), self.W)
-        base = cs.clamp_index(di)
-        ids = cs.lookup_ids(base)
-        idx = base.add_(lv)
-        raised_any = None
-        if d1i is not None:
-            for kerb in layout.kerbs:
-                kb = float(cs.to_index(kerb.offset_m))
-                raised = (d1i >= kb) if kerb.side > 0 else (d1i <= kb)
-                raised_any = raised if raised_any is None else raised_any.logical_or_(raised)
-            ridx = cs.clamp_index(d1i).add_(lv).add_(cs.raised_offset)
-            idx = torch.where(raised_any, ridx, idx)
-            ids.masked_fill_(raised_any, 0)
-            del ridx, d1i
-        del lv
+        #    plane where the ray meets it beyond a kerb); one level-0 index per pixel, the
+        #    raised plane's where the ray meets it (its id table holds 0: not a lane)
+        base = di.to(torch.int32)
+        base_np = base.numpy()
+        ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
+        # the mip level of the lateral footprint, constant along a run of columns
+        cv2.add(base_np, _repeat_columns(cs.level_np(fw_runs), GEOMETRY_STEP, W), dst=base_np)
+        idx = base
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
-        s_world = s_half.add_(pose.s_m)
+        # along the road (dashes, textures, shading) every other column is enough
+        snow, shaded, rain = (cond.get(k, 0.0) for k in ("snow", "shadow", "rain"))
+        s_world = half_d = fw = None
+        if cs.dash_pattern is not None or snow or shaded:
+            s_world = torch.from_numpy(_interpolate_columns(s_c, W, 2)).add_(pose.s_m)
+        if snow or shaded or rain:
+            half_d = torch.from_numpy(_interpolate_columns(d_c, W, 2))
+            fw = torch.from_numpy(_repeat_columns(fw_runs,
+                                                  GEOMETRY_STEP // 2, half_d.shape[1]))
         ifw_s = torch.from_numpy((1.0 / fw_s_row).astype(np.float32))[:, None]
         white = cs.lookup(idx, "solid")
-        dash_half = None
+        dash_half = dash = None
         if cs.dash_pattern is not None:
-            dash_half = self._dash_coverage(s_world, cs.dash_pattern, ifw_s, fw_s_row)
-            white.addcmul_(cs.lookup(idx, "dash"), _double_columns(dash_half, self.W))
-        paint = {"white": white}
-        if cs.has_yellow:
-            paint["yellow"] = cs.lookup(idx, "yellow")
+            dash_half = torch.from_numpy(_dash_coverage_np(s_world.numpy(), cs.dash_pattern,
+                                                           ifw_s.numpy(), fw_s_row))
+            dash = cs.lookup(idx, "dash")
+        yellow = cs.lookup(idx, "yellow") if cs.has_yellow else None
+        del idx
         # -- textures, every other column (the texels are wider than two pixels up close,
         #    and far away the mip level is one up): grain, wear, surface, shadow
+        #    (texel maps interpolated from the exact columns like s and d, one OpenCV
+        #    remap per run of rows at one mip level; the channels through tables)
         fp = self._footprint_rows(z_row, fw_s_row)
-        wlev = torch.from_numpy(self.wtex.level_for_footprint(2.0 * fp))[:, None]
+        wtex = self.wtex
+        wlev = wtex.level_for_footprint(2.0 * fp)
+        per_texel = ((1.0 / wtex.texel_m) / 2.0 ** wlev)[:, None]
+        texels = wtex.sample_maps(
+            _interpolate_columns((s_c + pose.s_m % wtex.period_s_m) * per_texel - 0.5, W, 2),
+            _interpolate_columns((d_c + wtex.d_origin_m) * per_texel - 0.5, W, 2), wlev)
+        grain, wear, surf, shadow = cv2.split(texels)
+        del texels
         half_s = s_world
-        wp = self.wtex.sample(half_s, half_d, wlev)
         # (each surface's grain amplitude and texture weight are baked into the texture)
+        # shade = (1 + (grain - 128) fade) (surface / 128) (1 - shadow darkness / 255)
         fade = self._grain_fade(z_row, fw_s_row)[:, None] / GRAIN_SCALE
-        grain = torch.bitwise_and(wp, 255).to(torch.float32)
-        shade = grain.sub_(128.0).mul_(torch.from_numpy(fade)).add_(1.0)
-        surf = torch.bitwise_right_shift(wp, 16).bitwise_and_(255).to(torch.float32)
-        shade.addcmul_(shade, surf.sub_(128.0), value=1.0 / 128.0)
-        shadow = torch.bitwise_right_shift(wp, 24).bitwise_and_(255).to(torch.float32)
-        shade.addcmul_(shade, shadow, value=-world.sun.shadow_darkness / 255.0)
-        del surf, shadow
+        hz = self._haze_rows(spec, z_row)
+        # (1 - haze) per row scales the shade (not under snow, which fogs the colour, nor
+        # under rain, which darkens the shade first): folded into the grain's row terms
+        haze_in_shade = hz is not None and not snow and not rain
+        keep = (1.0 - hz.numpy())[:, None] if haze_in_shade else np.float32(1.0)
+        # (numpy and OpenCV: on these half-width planes torch's per-call cost is a share)
+        shade_np = grain.astype(np.float32)
+        shade_np *= fade * keep
+        shade_np += keep - 128.0 * fade * keep
+        cv2.multiply(shade_np, cv2.LUT(surf, _SURFACE_LUT), dst=shade_np)
+        cv2.multiply(shade_np, cv2.LUT(shadow, self._shadow_lut), dst=shade_np)
+        shade = torch.from_numpy(shade_np)
+        del grain, surf, shadow
         # -- paint wear (the world's and the worn condition's) and snow cover
         worn = cond.get("worn", 0.0)
-        snow = cond.get("snow", 0.0)
         # (worn:k asks for at least the condition's wear: the world may have more)
         fade_p = max(look.paint_fade, fxs.worn_fade * worn)
         patchy = max(look.paint_patchy, fxs.worn_patchy * worn)
         alpha = None
         if fade_p > 0 or patchy > 0:
-            wear = torch.bitwise_right_shift(wp, 8).bitwise_and_(255).to(torch.float32)
-            alpha = wear.mul_(-patchy / 255.0).add_(1.0 - fade_p).clamp_(0.0, 1.0)
-        packed = soft = None
+            alpha = torch.from_numpy(cv2.LUT(wear, np.clip(
+                np.arange(256, dtype=np.float32) * np.float32(-patchy / 255.0)
+                + np.float32(1.0 - fade_p), 0.0, 1.0)))
+        del wear
+        soft = None
         if snow:
             # snow cover and ruts come from the plain ground texture
             level_rows = torch.from_numpy(self._mip_rows(z_row, fw_s_row))[:, None]
@@ -341,79 +412,102 @@ class VariedRenderer(Renderer):
             alpha = paint_keep if alpha is None else torch.minimum(alpha, paint_keep, out=alpha)
             soft = self.tex.sample(s_tex, half_d, (level_rows + 2).clamp_(
                 max=self.tex.n_levels - 1))
-        del wp
+            del packed, cover
         road = None
-        if cond.get("shadow") or cond.get("rain"):
-            road = self._road_cover(layout, half_d, fw, raised_any, step=2)
-            if cond.get("shadow"):
+        if shaded or rain:
+            road = self._road_cover(layout, half_d, fw, raised, step=2)
+            if shaded:
                 self._shadows(spec, s_world, half_d, ifw_s, shade, layout)
-            if cond.get("rain"):
+            if rain:
                 shade.sub_(road * (fxs.rain_wet_darkening * min(cond["rain"], 1.0)))
-        shade = _double_columns(shade, self.W)
+        if hz is not None and not snow and not haze_in_shade:
+            # (1 - haze) per row, on the half columns before they are doubled
+            shade.mul_(torch.sub(1.0, hz)[:, None])
+        shade = _double_columns(shade, W)
         # the ground's speckle finer than its texels (asphalt aggregate, grass blades):
         # image-space noise, fixed per release, at a random offset per frame
         oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-        shade.addcmul_(shade, self.fine_noise[oy + r0:oy + self.H, ox:ox + self.W],
+        shade.addcmul_(shade, self.fine_noise[oy + r0:oy + self.H, ox:ox + W],
                        value=world.photometric.fine_texture)
         # -- the mask: ids from the table; dashed paint only on the dashes, worn or snowed
-        #    paint not at all; kerbs (and everything else) unaffected
-        #    (the conditions every other column, like the dashes and the wear they test)
-        kind = torch.from_numpy(cv2.LUT(ids.numpy(), cs.paint_lut))
-        gone = None            # solid paint gone, dashed paint gone (uint8, half)
+        #    paint not at all; kerbs (and everything else) unaffected (the conditions every
+        #    other column, like the dashes and the wear they test): the id and the two
+        #    conditions as bits of one byte, through a table
+        ground_mask = mask[r0:].numpy()
+        if alpha is None and dash_half is None:
+            ground_mask[:] = ids.numpy()
+        else:
+            code = np.zeros(dash_half.shape if alpha is None else alpha.shape, np.uint8)
+            if alpha is not None:
+                np.bitwise_and(cv2.compare(alpha.numpy(), fxs.paint_visible_alpha,
+                                           cv2.CMP_LT), _FADED, out=code)
+            if dash_half is not None:
+                gap = cv2.compare(dash_half.numpy(), 0.5, cv2.CMP_LT)
+                np.bitwise_or(code, np.bitwise_and(gap, _IN_GAP, out=gap), out=code)
+            cv2.LUT(cv2.bitwise_or(ids.numpy(), _double_columns_np(code, W)), self._kill_lut,
+                    dst=ground_mask)
+        # -- paint cover (white and yellow never overlap), times the paint left
         if alpha is not None:
-            faded = (alpha < fxs.paint_visible_alpha).to(torch.uint8)
-            gone = (faded, faded if dash_half is None else
-                    faded.bitwise_or((dash_half < 0.5).to(torch.uint8)))
-            alpha = _double_columns(alpha, self.W)
-            for cv in paint.values():
-                cv.mul_(alpha)
-        elif dash_half is not None:
-            gone = (None, (dash_half < 0.5).to(torch.uint8))
-        if gone is not None:
-            solid_gone, dashed_gone = (None if g is None else _double_columns(g, self.W).bool()
-                                       for g in gone)
-            kill = (kind == 2).logical_and_(dashed_gone)
-            if solid_gone is not None:
-                kill.logical_or_((kind == 1).logical_and_(solid_gone))
-            ids.masked_fill_(kill, 0)
-        mask[r0:] = ids
+            alpha_full = _double_columns(alpha, W)
+            white.mul_(alpha_full)
+            if dash is not None:
+                white.addcmul_(dash, _double_columns(dash_half.mul_(alpha), W))
+            if yellow is not None:
+                yellow.mul_(alpha_full)
+            del alpha_full
+        elif dash is not None:
+            white.addcmul_(dash, _double_columns(dash_half, W))
+        del dash
         if snow:
-            road = self._road_cover(layout, _double_columns(half_d, self.W),
-                                    _double_columns(fw, self.W), raised_any)
-        hz = self._haze_rows(spec, z_row)
-        # -- colour, planar: (albedo + paint) * shade (* (1 - haze) + haze colour)
-        colours = {"white": self.c_white, "yellow": self.c_yellow}
-        # a (1 - sum cov) + sum cov * paint colour (the lines never overlap)
-        keep = torch.sub(1.0, paint["white"])
-        if "yellow" in paint:
-            keep.sub_(paint["yellow"])
-        for ch in range(3):
-            a = albedo[ch].mul_(keep)
-            for name, cv in paint.items():
-                a.add_(cv, alpha=float(colours[name][ch]))
+            road = self._road_cover(layout, _double_columns(half_d, W),
+                                    _double_columns(fw, W), raised)
+        # -- colour, planar: (albedo (1 - paint) + paint colour) * shade (* (1 - haze) +
+        #    haze colour); with yellow paint as albedo * K + white colour * W' + yellow
+        #    colour * Y' (W' = white * shade, Y' = yellow * shade, K = shade - W' - Y')
         rgb = out[r0:]
-        # planes composed contiguously, then one interleaving copy into the image
         planes = self._planes[:, :rgb.shape[0]]
+        cw, cy = self.c_white_f, self.c_yellow_f
         if snow:
+            keep = torch.sub(1.0, white)
+            if yellow is not None:
+                keep.sub_(yellow)
             for ch in range(3):
-                torch.mul(albedo[ch], shade, out=planes[ch])
-            rgb.copy_(planes.permute(1, 2, 0))
-            soft = _double_columns_int(soft, self.W)
-            self._snow(spec, soft, _double_columns(half_d, self.W), road, layout, shade, rgb)
+                a = albedo[ch].mul_(keep).add_(white, alpha=cw[ch])
+                if yellow is not None:
+                    a.add_(yellow, alpha=cy[ch])
+                torch.mul(a, shade, out=planes[ch])
+            _merge_planes(planes, rgb)
+            soft = _double_columns(soft, W)
+            self._snow(spec, soft, _double_columns(half_d, W), road, layout, shade, rgb)
             if hz is not None:
                 far = self._fog_colour(spec)
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
-        else:
-            if hz is not None:
-                shade.mul_(torch.sub(1.0, hz)[:, None])
-                far = self._fog_colour(spec)
+        elif yellow is None:
+            # one paint colour: (albedo + white (paint colour - albedo)) * shade + haze
+            far = self._fog_colour(spec) if hz is not None else None
             for ch in range(3):
-                if hz is not None:
-                    torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], shade,
-                                  out=planes[ch])
+                p = torch.lerp(albedo[ch], self._white_end[ch], white, out=planes[ch])
+                if far is not None:
+                    torch.addcmul((hz * float(far[ch]))[:, None], p, shade, out=p)
                 else:
-                    torch.mul(albedo[ch], shade, out=planes[ch])
-            rgb.copy_(planes.permute(1, 2, 0))
+                    p.mul_(shade)
+            _merge_planes(planes, rgb)
+        else:
+            wt = white.mul_(shade)
+            kk = torch.sub(shade, wt)
+            yt = yellow.mul_(shade)
+            kk.sub_(yt)
+            far = self._fog_colour(spec) if hz is not None else None
+            for ch in range(3):
+                p = planes[ch]
+                if far is not None:
+                    torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], kk, out=p)
+                else:
+                    torch.mul(albedo[ch], kk, out=p)
+                p.add_(wt, alpha=cw[ch])
+                p.add_(yt, alpha=cy[ch])
+            _merge_planes(planes, rgb)
+        del albedo, white, yellow
         # -- anti-aliased horizon
         gcov = None
         if w_raw_band is not None:
@@ -427,17 +521,13 @@ class VariedRenderer(Renderer):
         left = [b for b in layout.boundaries if b.role == "ego_left"]
         right = [b for b in layout.boundaries if b.role == "ego_right"]
         ti = cs.to_index
-        areas = {"road": _LateralArea(di, raised_any, gcov, r0, (self.H, self.W),
+        areas = {"road": _LateralArea(di, raised, gcov, r0, (self.H, self.W),
                                       ti(layout.asphalt_left_m), ti(layout.asphalt_right_m))}
         if left and right:
-            areas["ego"] = _LateralArea(di, raised_any, gcov, r0, (self.H, self.W),
+            areas["ego"] = _LateralArea(di, raised, gcov, r0, (self.H, self.W),
                                         ti(left[0].offset_m), ti(right[0].offset_m))
-        ego = areas
-        alpha_full = None
-        if alpha is not None:
-            alpha_full = torch.ones((self.H, self.W), dtype=torch.float32)
-            alpha_full[r0:] = alpha
-        return alpha_full, ego
+        return (None if alpha is None else _HalfColumns(alpha, r0, (self.H, self.W))), areas
+
 
     # ------------------------------------------------------------------ above the road
     def _backdrop(self, spec: FrameSpec, Hig: np.ndarray, out: torch.Tensor) -> None:
@@ -457,15 +547,17 @@ class VariedRenderer(Renderer):
         r_b = int(np.clip(np.ceil(hor.max()) + 1, 0, self.H))
         if r_b <= r_a:
             return
-        rows = torch.arange(r_a, r_b, dtype=torch.float32)[:, None]
-        cov_top = (rows - torch.from_numpy(top.astype(np.float32))[None] + 0.5).clamp_(0, 1)
-        below = (torch.from_numpy(hor.astype(np.float32))[None] - rows + 0.5).clamp_(0, 1)
-        cov = cov_top.mul_(below)
+        rows = np.arange(r_a, r_b, dtype=np.float32)[:, None]
+        cov = np.clip(rows - (top.astype(np.float32) - np.float32(0.5)), 0.0, 1.0)
+        cov *= np.clip((hor.astype(np.float32) + np.float32(0.5)) - rows, 0.0, 1.0)
         colour = torch.from_numpy(bd.colour[idx].astype(np.float32))[None]
         if spec.conditions.get("snow"):
             colour = colour.lerp(self._fog_colour(spec), 0.55 * min(spec.conditions["snow"], 1))
-        band = out[r_a:r_b]
-        band.add_(cov[..., None] * (colour - band))
+        # band += cov (colour - band), in OpenCV (no broadcasting: a third of the cost)
+        band = out[r_a:r_b].numpy()
+        diff = cv2.subtract(cv2.repeat(colour.numpy(), r_b - r_a, 1), band)
+        cv2.multiply(diff, cv2.cvtColor(cov, cv2.COLOR_GRAY2RGB), dst=diff)
+        cv2.add(band, diff, dst=band)
 
     def _objects(self, spec: FrameSpec, R: np.ndarray, out: torch.Tensor,
                  obj: np.ndarray) -> None:
@@ -503,10 +595,13 @@ class VariedRenderer(Renderer):
             cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
         if b > a and c1 > c0:
             # foliage texture: out *= 1 + amp * noise over the box the foliage covers
-            amp = torch.from_numpy(cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT)).to(torch.float32)
+            amp = cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT_F)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-            amp.mul_(self.object_noise[oy + a:oy + b, ox + c0:ox + c1]).add_(1.0)
-            out[a:b, c0:c1].mul_(amp[..., None])
+            cv2.multiply(amp, self.object_noise[oy + a:oy + b, ox + c0:ox + c1].numpy(),
+                         dst=amp)
+            amp += np.float32(1.0)
+            box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
+            cv2.multiply(box, cv2.cvtColor(amp, cv2.COLOR_GRAY2RGB), dst=box)
 
     @staticmethod
     def _road_cover(layout, d: torch.Tensor, fw: torch.Tensor, raised, step: int = 1):
@@ -518,7 +613,7 @@ class VariedRenderer(Renderer):
         road = torch.sub(d, mid).abs_().mul_(-1.0).add_(half).div_(fw).add_(0.5)
         road.clamp_(0.0, 1.0)
         if raised is not None:
-            road.masked_fill_(raised[:, ::step], 0.0)
+            road.masked_fill_(torch.from_numpy(raised[:, ::step] > 0), 0.0)
         return road
 
     def _haze_fn(self, spec: FrameSpec):
@@ -531,6 +626,7 @@ class VariedRenderer(Renderer):
 # material code -> texture amplitude in 1/510 steps (cv2.LUT works on uint8)
 _MATERIAL_LUT = np.zeros(256, dtype=np.uint8)
 _MATERIAL_LUT[:len(MATERIAL_TEXTURE)] = np.rint(np.asarray(MATERIAL_TEXTURE) * 510.0)
+_MATERIAL_LUT_F = _MATERIAL_LUT.astype(np.float32)     # the same steps, straight to float
 
 
 class _LateralArea:
@@ -545,11 +641,11 @@ class _LateralArea:
         self.occluded = None
 
     def __array__(self, dtype=None, copy=None):
-        inside = (self.d > self.left_m) & (self.d < self.right_m)
+        inside = ((self.d > self.left_m) & (self.d < self.right_m)).numpy()
         if self.raised is not None:
-            inside &= ~self.raised
+            inside &= self.raised == 0
         out = np.zeros(self.shape, dtype=bool)
-        out[self.r0:] = inside.numpy()
+        out[self.r0:] = inside
         if self.gcov is not None:
             out[self.r0:self.r0 + self.gcov.shape[0]] &= (self.gcov >= 0.5).numpy()
         if self.occluded is not None:
@@ -560,13 +656,76 @@ class _LateralArea:
 def _double_columns(x: torch.Tensor, width: int) -> torch.Tensor:
     """(h, width / 2) sampled every other column -> (h, width), each value twice
     (OpenCV's nearest-neighbour resize: the fastest way on one core)."""
-    h = x.shape[0]
-    return torch.from_numpy(cv2.resize(x.contiguous().numpy(), (width, h),
-                                       interpolation=cv2.INTER_NEAREST))
+    return torch.from_numpy(_double_columns_np(x.contiguous().numpy(), width))
 
 
-def _double_columns_int(x: torch.Tensor, width: int) -> torch.Tensor:
-    return _double_columns(x, width)
+def _double_columns_np(x: np.ndarray, width: int) -> np.ndarray:
+    return cv2.resize(x, (width, x.shape[0]), interpolation=cv2.INTER_NEAREST)
+
+
+def _merge_planes(planes: torch.Tensor, rgb: torch.Tensor) -> None:
+    """(3, h, w) planes -> the (h, w, 3) contiguous image ``rgb``, in place (OpenCV's
+    merge interleaves at about half the cost of a permuted copy)."""
+    dst = rgb.numpy()
+    got = cv2.merge([planes[0].numpy(), planes[1].numpy(), planes[2].numpy()], dst=dst)
+    if got is not dst and got.ctypes.data != dst.ctypes.data:   # pragma: no cover
+        rgb.copy_(torch.from_numpy(got))
+
+
+# the world texture's surface channel (128: none) as a shading factor
+_SURFACE_LUT = np.arange(256, dtype=np.float32) / np.float32(128.0)
+
+# the mask's conditions as bits above a lane id (ids < 64): paint worn or snowed away, the
+# gap between dashes
+_FADED, _IN_GAP = 64, 128
+
+
+def _kill_lut(paint_lut: np.ndarray) -> np.ndarray:
+    """Table (256,) uint8: ``id | _FADED | _IN_GAP`` bits -> the mask value (the id, or 0
+    where solid paint (kind 1) is faded or dashed paint (kind 2) faded or in a gap)."""
+    v = np.arange(256)
+    ident = v & 63
+    kind = paint_lut[ident]
+    faded, gap = (v & _FADED) > 0, (v & _IN_GAP) > 0
+    kill = ((kind == 1) & faded) | ((kind == 2) & (faded | gap))
+    return np.where(kill, 0, ident).astype(np.uint8)
+
+
+def _road_plane_range(cs: CrossSection, layout) -> tuple[float, float]:
+    """Bounds for ``cv2.inRange`` on the raised plane's float32 index (plus the raised
+    tables' offset): a ray stays on the road plane strictly between the kerbs
+    (``d1 > left kerb``, ``d1 < right kerb``)."""
+    if max(int(cs.ids.max()), int(np.max(np.nonzero(cs.paint_lut)[0], initial=0))) >= 64:
+        raise ValueError("the varied renderer packs lane ids below 64")
+    big = float(np.finfo(np.float32).max)
+    lo, hi = -big, big
+    for kerb in layout.kerbs:
+        kb = np.float32(cs.to_index(kerb.offset_m) + cs.raised_offset)
+        if kerb.side > 0:
+            hi = min(hi, float(np.nextafter(kb, np.float32(-np.inf))))
+        else:
+            lo = max(lo, float(np.nextafter(kb, np.float32(np.inf))))
+    return lo, hi
+
+
+class _HalfColumns:
+    """The paint left after wear and snow, (H, W) float32 as the labels index it
+    (``a[rows, cols]``), kept as it was computed: every other column below row ``r0``,
+    1 above."""
+
+    def __init__(self, half: torch.Tensor, r0: int, shape: tuple[int, int]):
+        self.half, self.r0, self.shape = half.numpy(), r0, shape
+
+    def __getitem__(self, key):
+        iy, ix = (np.asarray(k) for k in key)
+        ground = iy >= self.r0
+        vals = self.half[np.where(ground, iy - self.r0, 0), ix // 2]
+        return np.where(ground, vals, np.float32(1.0))
+
+    def __array__(self, dtype=None, copy=None):
+        out = np.ones(self.shape, dtype=np.float32)
+        out[self.r0:] = _double_columns_np(self.half, self.shape[1])
+        return out if dtype is None else out.astype(dtype)
 
 
 def _fine_noise(h: int, w: int) -> torch.Tensor:
@@ -582,3 +741,51 @@ def _object_noise(h: int, w: int) -> torch.Tensor:
     hh, ww = 1 << int(math.ceil(math.log2(h))), 1 << int(math.ceil(math.log2(w)))
     n = fractal_noise(rng, (hh, ww), 1.0, (1.0, 3.0, 9.0), (1.0, 0.8, 0.5))
     return torch.from_numpy(np.clip(n[:h, :w], -2.5, 2.5).astype(np.float32))
+
+
+def _lateral_footprint_runs(d_c: np.ndarray) -> np.ndarray:
+    """Lateral footprint ``|grad d|_1`` (metres, (h, n - 1) float32) of the pixels of each
+    run of GEOMETRY_STEP columns from ``d_c`` (h, n) at the runs' end columns: the run's
+    column step plus the mean of its ends' row steps (the last row repeats the one
+    above)."""
+    d_c = d_c.astype(np.float32)      # (it only chooses mip levels)
+    fw = np.abs(np.diff(d_c, axis=1))
+    fw *= np.float32(1.0 / GEOMETRY_STEP)
+    if d_c.shape[0] > 1:
+        dv = np.empty_like(d_c)
+        np.subtract(d_c[1:], d_c[:-1], out=dv[:-1])
+        dv[-1] = dv[-2]
+        np.abs(dv, out=dv)
+        fw += np.float32(0.5) * (dv[:, :-1] + dv[:, 1:])
+    return np.maximum(fw, np.float32(1e-4), out=fw)
+
+
+def _repeat_columns(x: np.ndarray, times: int, width: int) -> np.ndarray:
+    """(h, n) -> (h, width) view, each column ``times`` times (OpenCV's nearest resize by
+    an exact factor; ``width`` <= n times)."""
+    return cv2.resize(x, (x.shape[1] * times, x.shape[0]),
+                      interpolation=cv2.INTER_NEAREST)[:, :width]
+
+
+def _dash_coverage_np(s_world: np.ndarray, m, ifw_s: np.ndarray,
+                      fw_s_row: np.ndarray) -> np.ndarray:
+    """:meth:`Renderer._dash_coverage` in numpy (float32 (h, w) from ``s_world`` (h, w) and
+    ``ifw_s`` (h, 1)): the same steps, at a fraction of torch's per-call cost."""
+    period = m.dash_m + m.gap_m
+    start = m.phase_m + m.dash_m / 2 - 0.5 * period
+    psi = s_world - np.float32(start - 1000.0 * period)
+    psi *= np.float32(1.0 / period)
+    psi -= np.floor(psi)                      # (positive: frac)
+    psi -= np.float32(0.5)
+    np.abs(psi, out=psi)
+    psi *= np.float32(-period)
+    psi += np.float32(m.dash_m / 2)
+    psi *= ifw_s
+    psi += np.float32(0.5)
+    cov = np.clip(psi, 0.0, 1.0, out=psi)
+    far = np.clip(fw_s_row / period * 2.0 - 1.0, 0.0, 1.0)
+    if far.max() > 0:
+        k = far.astype(np.float32)[:, None]
+        cov *= 1.0 - k
+        cov += k * np.float32(m.dash_m / period)
+    return cov
