@@ -471,3 +471,23 @@ def test_kitti_ego_lane_f_within_0_05_of_the_fit_with_labels(kitti):
     f_own, f_lab = _kitti_f(own, labels), _kitti_f(labelled, labels)
     for a, b in zip(f_own, f_lab, strict=True):     # image and bird's-eye F
         assert a >= b - 0.05, (f_own, f_lab)
+
+
+def test_the_focal_length_reported_is_the_one_the_checkpoint_carries(tmp_path, capsys):
+    # six TuSimple frames of separate clips: the broken lines of one frame give a period,
+    # but with its focal length too few frames carry the pose and the prior is kept; the
+    # printed line and the report said "from the broken-line period" beside the prior
+    images = shared_path("tusimple_lanenet", "image")
+    out = tmp_path / "tusimple.json"
+    assert main(["calibrate-road", str(images), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads(out.with_suffix(".report.json").read_text())
+    fx = json.loads(out.read_text())["camera"]["fx"]
+    focal = report["focal_length"]
+    assert abs(focal["fx_px"] - fx) < 0.01
+    line = next(s for s in printed.splitlines() if s.strip().startswith("focal length"))
+    assert f"{fx:.0f} px" in line
+    if focal["source"] == "broken-line period":
+        assert "from the broken-line period" in line
+    else:
+        assert "from the broken-line period" not in line

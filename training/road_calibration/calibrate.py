@@ -382,6 +382,12 @@ class RoadCalibrator:
                 nxt = self.lanes_round(camera, "lanes after focal length")
                 if nxt is not None:
                     est = nxt
+                else:
+                    # the camera of the measured focal length was not kept: say so, not
+                    # "from the broken-line period" beside the prior's value
+                    focal_entry = dict(focal_entry, source=(
+                        f"prior (the period gave {focal_entry['fx_px']:.0f} px, but with it "
+                        "too few frames had confident lanes to carry the pose)"))
         elif not self.fx_given:
             focal_entry = {"source": "prior (no dash period given)"}
         if focal_entry["source"].startswith("prior"):
