@@ -197,6 +197,13 @@ class LineFitParams:
     # a kerb or a tram rail that makes a passable but too narrow or too wide lane loses to
     # the lane line beyond it. 0: the first pair that passes, nearest the centre
     pair_rank_cost_m: float = field(default=0.0, metadata=bounds(0.0, 10.0))
+    # a bird's-eye pixel at distance Z weighs (z_near / Z) ** this in the lane fits (with
+    # the camera's z_near_m): 2 weighs the road as the image rows see it (rows per metre of
+    # road fall as 1 / Z**2), so the curves are right where the image shows most of the
+    # lane and the car is, and a fit of the far pixels does not swing the near end (the
+    # TuSimple and CULane cameras see the road from 3-8 m to 80 m: at 0.05 m per row the
+    # near half of the image is a tenth of the view). 0: every pixel alike, the assignment's
+    near_weight_power: float = field(default=0.0, metadata=bounds(0.0, 4.0))
 
 
 @dataclass

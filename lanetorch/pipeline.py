@@ -186,7 +186,8 @@ class LaneDetector:
         self.backend = make_backend(backend, ckpt)
         self.resize, self.undistort, self.quiet = resize, undistort, quiet
         self.tracker = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel,
-                                   (ckpt.camera or {}).get("height_m"))
+                                   (ckpt.camera or {}).get("height_m"),
+                                   (ckpt.camera or {}).get("z_near_m"))
         self._failing = False
         self._noticed = False
 

@@ -11,6 +11,7 @@ import dataclasses
 import cv2
 import numpy as np
 
+from lanetorch.checkpoint import LineFitParams
 from lanetorch.lanes.tracker import LaneTracker
 from training.handset import real_road_head
 
@@ -95,3 +96,51 @@ def test_pair_rank_cost_is_a_checkpoint_field_off_by_default():
     from lanetorch.checkpoint import LineFitParams
     assert LineFitParams().pair_rank_cost_m == 0.0
     assert "pair_rank_cost_m" in {f.name for f in dataclasses.fields(LineFitParams)}
+
+
+def _far_bent_road(bend_m: float) -> np.ndarray:
+    """Straight lane lines at +-1.75 m over the near 60 % of the view, bending outwards by
+    up to ``bend_m`` at its far end (far rows: a few image rows each, where a car's edge or
+    the road's slope moves the line)."""
+    img = np.zeros(BEV[::-1], np.uint8)
+    for x_m in (-1.75, 1.75):
+        for y in range(BEV[1]):
+            far = max(0.0, (0.4 * BEV[1] - y) / (0.4 * BEV[1]))
+            x = int(round(BEV[0] / 2 + (x_m + np.sign(x_m) * bend_m * far) / MPP[0]))
+            img[y, x - 2:x + 2] = 1
+    return img
+
+
+def test_near_weighting_keeps_the_near_end_on_the_line_when_the_far_end_bends():
+    road = _far_bent_road(0.3)
+    errors = {}
+    for power in (0.0, 2.0):
+        tracker = LaneTracker(real_road_head(near_weight_power=power), BEV, MPP, HEIGHT_M,
+                              z_near_m=5.9)
+        result = tracker.update(road)
+        assert result.status == "fitted"
+        errors[power] = abs(_x_bottom_m(result.left) + 1.75) + \
+            abs(_x_bottom_m(result.right) - 1.75)
+    # every pixel alike: the far bend drags the near end 0.17 m in all
+    assert errors[0.0] > 0.12
+    assert errors[2.0] < 0.5 * errors[0.0]
+
+
+def test_near_weighting_needs_the_view_distance_and_is_off_by_default():
+    from lanetorch.lanes.line_fit import polyfit2, row_weights
+
+    assert LineFitParams().near_weight_power == 0.0
+    assert row_weights(482, 0.05, 0.0, 2.0) is None        # no camera: every pixel alike
+    assert row_weights(482, 0.05, 5.9, 0.0) is None
+    road = _far_bent_road(0.3)
+    plain = LaneTracker(real_road_head(near_weight_power=2.0), BEV, MPP, HEIGHT_M).update(road)
+    off = LaneTracker(real_road_head(near_weight_power=0.0), BEV, MPP, HEIGHT_M,
+                      z_near_m=5.9).update(road)
+    np.testing.assert_allclose(plain.left, off.left)
+    # the weighted normal equations are np.polyfit's weighted least squares
+    rng = np.random.default_rng(0)
+    ys = rng.integers(0, 482, 300)
+    xs = 0.001 * ys ** 2 - 0.3 * ys + 150 + rng.normal(0, 2, 300)
+    w = row_weights(482, 0.05, 5.9, 2.0)[ys]
+    np.testing.assert_allclose(polyfit2(ys, xs, w), np.polyfit(ys, xs, 2, w=np.sqrt(w)),
+                               rtol=1e-6, atol=1e-9)

@@ -195,7 +195,8 @@ class DetectionScorer:
     def frame_score(self, frame: _Frame, th) -> float:
         ck = self.ckpt
         tracker = LaneTracker(ck.line_fit, ck.bev_size, ck.metres_per_pixel,
-                              (ck.camera or {}).get("height_m"))
+                              (ck.camera or {}).get("height_m"),
+                              (ck.camera or {}).get("z_near_m"))
         res = tracker.update(self.bev(frame, th))
         if not res.detected:
             return 0.0
@@ -244,7 +245,8 @@ class _Judge:
 # and how significant a histogram peak must be to start a lane
 HEAD_OPTIONS = {"bev_min_length_m": (0.0, 0.25, 0.5, 1.0),
                 "base_peak_share": (0.05, 0.1, 0.2, 0.5),
-                "pair_rank_cost_m": (0.0, 0.25, 0.5, 1.0)}
+                "pair_rank_cost_m": (0.0, 0.25, 0.5, 1.0),
+                "near_weight_power": (0.0, 1.0, 2.0)}
 
 
 def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],

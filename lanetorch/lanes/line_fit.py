@@ -65,20 +65,45 @@ def lane_pixels(binary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 0])
 
 
-def polyfit2(ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """``np.polyfit(ys, xs, 2)`` (least squares ``x = a y^2 + b y + c``) from the 3x3 normal
-    equations in centred, scaled rows: the same fit, a fraction of the time (polyfit
-    builds a Vandermonde matrix and an SVD for three unknowns)."""
+def row_weights(bev_height_px: int, metres_per_row: float, z_near_m: float,
+                power: float) -> np.ndarray | None:
+    """(Hb,) weight of each bird's-eye row in the lane fits, ``(z_near / Z) ** power`` at
+    the row's distance ``Z`` (m; the bottom row is ``z_near``); None for ``power`` 0 or
+    an unknown ``z_near`` (every pixel alike).
+
+    Example:
+        >>> w = row_weights(400, 0.05, 5.0, 2.0)
+        >>> round(float(w[-1]), 3), round(float(w[0]), 3)   # at 5 m and at 25 m
+        (0.995, 0.04)
+    """
+    if power <= 0 or not z_near_m or z_near_m <= 0:
+        return None
+    z = z_near_m + (bev_height_px - np.arange(bev_height_px) - 0.5) * metres_per_row
+    return (z_near_m / z) ** power
+
+
+def polyfit2(ys: np.ndarray, xs: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """``np.polyfit(ys, xs, 2)`` (least squares ``x = a y^2 + b y + c``, each pixel's squared
+    residual times ``weights`` when given) from the 3x3 normal equations in centred, scaled
+    rows: the same fit, a fraction of the time (polyfit builds a Vandermonde matrix and an
+    SVD for three unknowns)."""
     y = ys.astype(np.float64)
     x = xs.astype(np.float64)
     m = y.mean()
     s = y.std() or 1.0
     t = (y - m) / s
     t2 = t * t
-    n = float(len(t))
-    st, st2, st3, st4 = t.sum(), t2.sum(), (t2 * t).sum(), (t2 * t2).sum()
+    if weights is None:
+        n = float(len(t))
+        st, st2, st3, st4 = t.sum(), t2.sum(), (t2 * t).sum(), (t2 * t2).sum()
+        rhs = np.array([(t2 * x).sum(), (t * x).sum(), x.sum()])
+    else:
+        wt = weights.astype(np.float64)
+        n = float(wt.sum())
+        st, st2, st3, st4 = (wt * t).sum(), (wt * t2).sum(), (wt * t2 * t).sum(), \
+            (wt * t2 * t2).sum()
+        rhs = np.array([(wt * t2 * x).sum(), (wt * t * x).sum(), (wt * x).sum()])
     A = np.array([[st4, st3, st2], [st3, st2, st], [st2, st, n]])
-    rhs = np.array([(t2 * x).sum(), (t * x).sum(), x.sum()])
     p2, p1, p0 = np.linalg.solve(A, rhs)
     # back from t = (y - m) / s to y
     a = p2 / (s * s)
@@ -88,20 +113,21 @@ def polyfit2(ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
 
 
 def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
-         outlier_px: float = 0.0) -> LaneLine | None:
+         outlier_px: float = 0.0, weights: np.ndarray | None = None) -> LaneLine | None:
     """Parabola x(y) through the pixels; with ``outlier_px`` > 0 it is fitted again
     without the pixels further than that from the first fit (a car's edge or a shadow
-    inside a window would otherwise bend the curve)."""
+    inside a window would otherwise bend the curve). ``weights``: per bird's-eye row
+    (:func:`row_weights`), or None."""
     # a parabola needs rows spread over the image, not just many pixels in one blob
     if len(xs) < min_pixels or np.ptp(ys) < 10:
         return None
     try:
-        coeffs = polyfit2(ys, xs)
+        coeffs = polyfit2(ys, xs, None if weights is None else weights[ys])
         if outlier_px > 0:
             keep = np.abs(np.polyval(coeffs, ys) - xs) <= outlier_px
             if keep.sum() >= min_pixels and np.ptp(ys[keep]) >= 10 and not keep.all():
                 xs, ys = xs[keep], ys[keep]
-                coeffs = polyfit2(ys, xs)
+                coeffs = polyfit2(ys, xs, None if weights is None else weights[ys])
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not np.all(np.isfinite(coeffs)):
@@ -111,7 +137,8 @@ def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
 
 def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
               slope_limit: float = 0.0, bin_px: float = 3.0,
-              vote: bool = True) -> tuple[LaneLine, LaneLine | None]:
+              vote: bool = True,
+              weights: np.ndarray | None = None) -> tuple[LaneLine, LaneLine | None]:
     """Both lanes fitted at once as parallel curves: one shape ``a y**2 + b y``, an offset
     each and a width that may change linearly with ``y`` by up to ``slope_limit`` px per
     row (a pitch error makes it so): ``x_l = a y^2 + b y + c``, ``x_r = x_l + w0 + w1 y``.
@@ -125,7 +152,8 @@ def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
     the two lanes, left first; the weaker is None if fewer than 3 of its pixels agree.
     The lanes come in fitted (:func:`_fit`: their pixels are the first fit's inliers).
     ``vote=False`` (a look-ahead, whose pixels lie near the last fit already) takes the
-    weaker lane's offset and slope from a least-squares line instead of the vote."""
+    weaker lane's offset and slope from a least-squares line instead of the vote.
+    ``weights`` (per bird's-eye row, :func:`row_weights`) weigh the joint least squares."""
     sides = [left, right]
     strong = 0 if len(left.xs) >= len(right.xs) else 1
     weak = 1 - strong
@@ -170,7 +198,11 @@ def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
     cols = [ys * ys, ys, np.ones_like(ys), is_right]
     if slope_limit > 0:
         cols.append(is_right * ys)
-    theta, *_ = np.linalg.lstsq(np.stack(cols, axis=1), xs, rcond=None)
+    design = np.stack(cols, axis=1)
+    if weights is not None:
+        root = np.sqrt(weights[ys.astype(np.int64)])
+        design, xs = design * root[:, None], xs * root
+    theta, *_ = np.linalg.lstsq(design, xs, rcond=None)
     a, b, c, w0 = theta[:4]
     w1 = float(np.clip(theta[4], -slope_limit, slope_limit)) if slope_limit > 0 else 0.0
     return (LaneLine(np.array([a, b, c]), left.xs[keeps[0]], left.ys[keeps[0]]),
@@ -242,7 +274,8 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
                        min_separation_px: float = 0.0,
                        bases: tuple[int, int] | None = None,
                        pixels: tuple[np.ndarray, np.ndarray] | None = None,
-                       width_slope_px: float = 0.0) -> LineFit:
+                       width_slope_px: float = 0.0,
+                       weights: np.ndarray | None = None) -> LineFit:
     """Search a fresh pair of lanes in a (Hb, Wb) 0/1 image with sliding windows.
 
     ``min_separation_px``: a window whose pixels would bring its lane closer than this to
@@ -250,7 +283,8 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
     beside a dashed line the two searches cannot slide onto the same marking.
     ``bases``: the starting columns (default: :func:`lane_bases`); ``pixels``: the
     image's :func:`lane_pixels`, when the caller has them already; ``width_slope_px``:
-    how fast (px per row) the width may change in a joint fit (:func:`joint_fit`).
+    how fast (px per row) the width may change in a joint fit (:func:`joint_fit`);
+    ``weights``: per bird's-eye row in the fits (:func:`row_weights`), or None.
     """
     h, w = binary.shape
     margin, minpix, _ = scaled_params(params, (w, h))
@@ -305,19 +339,19 @@ def sliding_window_fit(binary: np.ndarray, params: LineFitParams,
     lines = []
     for side in (0, 1):
         idx = np.concatenate(found[side]) if found[side] else np.empty(0, int)
-        lines.append(_fit(xs[idx], ys[idx], params.min_lane_pixels, outlier))
+        lines.append(_fit(xs[idx], ys[idx], params.min_lane_pixels, outlier, weights))
     left, right = lines
     if left is not None and right is not None and bases[0] == bases[1]:
         right = None
     if params.joint_fit and left is not None and right is not None:
-        left, right = joint_fit(left, right, outlier, width_slope_px)
+        left, right = joint_fit(left, right, outlier, width_slope_px, weights=weights)
     return LineFit(left, right, windows, "windows")
 
 
 def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams,
-                  width_slope_px: float = 0.0) -> LineFit:
+                  width_slope_px: float = 0.0, weights: np.ndarray | None = None) -> LineFit:
     """Fit again using only pixels within the look-ahead margin of the previous fit
-    (``width_slope_px``: see :func:`joint_fit`)."""
+    (``width_slope_px``: see :func:`joint_fit`; ``weights``: :func:`row_weights`)."""
     h, w = binary.shape
     _, _, margin = scaled_params(params, (w, h))
     ys, xs = lane_pixels(binary)
@@ -330,9 +364,9 @@ def lookahead_fit(binary: np.ndarray, previous: LineFit, params: LineFitParams,
         centre = np.polyval(prev.coeffs, rows)[ys]  # the previous curve, once per row
         keep = np.abs(xs - centre) < margin
         lines.append(_fit(xs[keep], ys[keep], params.min_lane_pixels,
-                          params.outlier_px * w / params.reference_bev_size[0]))
+                          params.outlier_px * w / params.reference_bev_size[0], weights))
     if params.joint_fit and lines[0] is not None and lines[1] is not None:
         lines = list(joint_fit(lines[0], lines[1],
                                params.outlier_px * w / params.reference_bev_size[0],
-                               width_slope_px, vote=False))
+                               width_slope_px, vote=False, weights=weights))
     return LineFit(lines[0], lines[1], [], "lookahead")

@@ -26,6 +26,7 @@ from lanetorch.lanes.line_fit import (
     base_candidates,
     lane_pixels,
     lookahead_fit,
+    row_weights,
     sliding_window_fit,
 )
 
@@ -97,12 +98,18 @@ def sanity_check(fit: LineFit, params: LineFitParams, bev_size: tuple[int, int],
 
 
 class LaneTracker:
-    """Feed binary bird's-eye frames in order with :meth:`update`."""
+    """Feed binary bird's-eye frames in order with :meth:`update`. ``camera_height_m`` and
+    ``z_near_m`` (the distance of the view's bottom row) come from the checkpoint's camera;
+    without them the checks and fits that need them (``max_pitch_error_rad``,
+    ``near_weight_power``) are off."""
 
     def __init__(self, params: LineFitParams, bev_size: tuple[int, int],
-                 metres_per_pixel: tuple[float, float], camera_height_m: float | None = None):
+                 metres_per_pixel: tuple[float, float], camera_height_m: float | None = None,
+                 z_near_m: float | None = None):
         self.params, self.bev_size, self.mpp = params, tuple(bev_size), tuple(metres_per_pixel)
         self.camera_height_m = camera_height_m
+        self.weights = row_weights(self.bev_size[1], self.mpp[1], z_near_m or 0.0,
+                                   params.near_weight_power)
         self.reset()
 
     @property
@@ -137,7 +144,7 @@ class LaneTracker:
         passing = []
         for i, j in pairs:
             fit = sliding_window_fit(binary, p, min_sep, (lefts[i], rights[j]), pixels,
-                                     self.width_slope_px)
+                                     self.width_slope_px, self.weights)
             reason = self._check(fit)
             if not reason:
                 if p.pair_rank_cost_m <= 0:
@@ -205,7 +212,8 @@ class LaneTracker:
         """Track lanes in a (Hb, Wb) 0/1 uint8 bird's-eye image."""
         fit, reason = None, ""
         if self.last_fit is not None and self.frames_since_good == 0:
-            fit = lookahead_fit(binary, self.last_fit, self.params, self.width_slope_px)
+            fit = lookahead_fit(binary, self.last_fit, self.params, self.width_slope_px,
+                                self.weights)
             reason = self._check(fit)
         if fit is None or reason:
             fit, reason = self._fresh_search(binary)
