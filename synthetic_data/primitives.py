@@ -217,11 +217,13 @@ class Placed:
 
 def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
          cam_h: float, K: np.ndarray, R: np.ndarray, haze=None,
-         horizon_row: float = 0.0) -> tuple[int, int, int, int]:
+         horizon_row: float = 0.0) -> tuple[tuple[int, int, int, int],
+                                                list[tuple[int, int, int, int]]]:
     """Fill the visible faces into ``out`` (H, W, 3) float32 and their materials into
     ``obj`` (H, W) uint8 (below ``horizon_row`` or textured). ``haze = (k, distance_m,
     rgb)`` fades far faces. Returns the box ``(row0, row1, col0, col1)`` of the textured
-    ones (empty when row1 <= row0)."""
+    ones (empty when row1 <= row0) and disjoint boxes within it that hold all their
+    pixels."""
     H, W = obj.shape
     cam_d = pose.offset_m
     verts, rgb, mat, key, order = [], [], [], [], []
@@ -248,7 +250,7 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
                                           sh.o_kd[j] + pl.d_shift - cam_d)
                                  + sh.o_bias[j], sh.o_order[j] + 1e6 * k))
     if not verts and not outlines:
-        return 0, 0, 0, 0
+        return (0, 0, 0, 0), []
     scale = float(1 << SUBPIXEL_BITS)
     # per polygon: points (int, subpixel), colour, material, painter's key and order,
     # convex or not, lowest row (float)
@@ -313,7 +315,7 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
             convex.extend([False] * len(sel))
             bottoms.extend(hi[sel, 1].tolist())
     if not polys:
-        return 0, 0, 0, 0
+        return (0, 0, 0, 0), []
     fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
     low_row = horizon_row - 1.0
     textured = [m in TEXTURED for m in materials]
@@ -329,13 +331,41 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
             fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
             if to_obj[i]:
                 fillp(obj, [pts], materials[i], line8, SUBPIXEL_BITS)
-    tex_pts = [polys[i] for i, t in enumerate(textured) if t]
-    if not tex_pts:
-        return 0, 0, 0, 0
-    tex_pts = np.concatenate(tex_pts)
-    lo, hi = tex_pts.min(axis=0) >> SUBPIXEL_BITS, tex_pts.max(axis=0) >> SUBPIXEL_BITS
-    return (max(int(lo[1]), 0), min(int(hi[1]) + 1, H), max(int(lo[0]), 0),
-            min(int(hi[0]) + 1, W))
+    tex = [i for i, t in enumerate(textured) if t]
+    if not tex:
+        return (0, 0, 0, 0), []
+    # per textured polygon its pixel box (vertices' pixels, one more on each side: a fill
+    # rounds its subpixel vertices to the nearest pixel)
+    lo = np.array([polys[i].min(axis=0) for i in tex]) >> SUBPIXEL_BITS
+    hi = np.array([polys[i].max(axis=0) for i in tex]) >> SUBPIXEL_BITS
+    box = (max(int(lo[:, 1].min()), 0), min(int(hi[:, 1].max()) + 1, H),
+           max(int(lo[:, 0].min()), 0), min(int(hi[:, 0].max()) + 1, W))
+    return box, _column_groups(lo - 1, hi + 2, box)
+
+
+def _column_groups(lo: np.ndarray, hi: np.ndarray,
+                   box: tuple[int, int, int, int]) -> list[tuple[int, int, int, int]]:
+    """Disjoint boxes ``(row0, row1, col0, col1)`` inside ``box`` that cover the boxes
+    ``[lo, hi)`` ((n, 2) x, y): those whose columns overlap are merged (trees on both
+    sides of the road: two boxes, not one across the road)."""
+    a, b, c0, c1 = box
+    if b <= a or c1 <= c0:
+        return []
+    order = np.argsort(lo[:, 0], kind="stable")
+    groups = []
+    for x0, x1, y0, y1 in zip(lo[order, 0].tolist(), hi[order, 0].tolist(),
+                              lo[order, 1].tolist(), hi[order, 1].tolist(), strict=True):
+        if groups and x0 <= groups[-1][3]:
+            g = groups[-1]
+            groups[-1] = [min(g[0], y0), max(g[1], y1), g[2], max(g[3], x1)]
+        else:
+            groups.append([y0, y1, x0, x1])
+    out = []
+    for y0, y1, x0, x1 in groups:
+        g = (max(y0, a), min(y1, b), max(x0, c0), min(x1, c1))
+        if g[1] > g[0] and g[3] > g[2]:
+            out.append(g)
+    return out
 
 
 def _to_camera(V: np.ndarray, pose: RoadPose, cam_h: float, R: np.ndarray) -> np.ndarray:

@@ -583,8 +583,9 @@ class VariedRenderer(Renderer):
                 placed.append(Placed(shapes, rel, veh.d_m))
         img = out.numpy()
         horizon = self.scn.camera.cy - self.scn.camera.fy * math.tan(spec.pitch)
-        a, b, c0, c1 = draw(placed, img, obj, pose, self.scn.camera.height_m, self.K, R,
-                            haze=self._haze_fn(spec), horizon_row=horizon - 40.0)
+        (a, b, c0, c1), parts = draw(placed, img, obj, pose, self.scn.camera.height_m,
+                                     self.K, R, haze=self._haze_fn(spec),
+                                     horizon_row=horizon - 40.0)
         for line in world.scenery.wire_lines(pose.s_m):
             x, z = road_to_ground(line[:, 0], line[:, 1], pose)
             P = np.stack([x, self.scn.camera.height_m - line[:, 2], z], axis=1) @ R.T
@@ -594,14 +595,16 @@ class VariedRenderer(Renderer):
             uv = np.rint(q[:, :2] / q[:, 2:3] * 16).astype(np.int32)
             cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
         if b > a and c1 > c0:
-            # foliage texture: out *= 1 + amp * noise over the box the foliage covers
-            amp = cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT_F)
+            # foliage texture: out *= 1 + amp * noise where the foliage is (elsewhere the
+            # factor is exactly 1: only the boxes that hold foliage are multiplied)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-            cv2.multiply(amp, self.object_noise[oy + a:oy + b, ox + c0:ox + c1].numpy(),
-                         dst=amp)
-            amp += np.float32(1.0)
-            box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
-            cv2.multiply(box, cv2.cvtColor(amp, cv2.COLOR_GRAY2RGB), dst=box)
+            noise = self.object_noise.numpy()
+            for a, b, c0, c1 in parts:
+                amp = cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT_F)
+                cv2.multiply(amp, noise[oy + a:oy + b, ox + c0:ox + c1], dst=amp)
+                amp += np.float32(1.0)
+                box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
+                cv2.multiply(box, cv2.cvtColor(amp, cv2.COLOR_GRAY2RGB), dst=box)
 
     @staticmethod
     def _road_cover(layout, d: torch.Tensor, fw: torch.Tensor, raised, step: int = 1):
