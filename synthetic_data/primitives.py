@@ -336,8 +336,11 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
         return (0, 0, 0, 0), []
     # per textured polygon its pixel box (vertices' pixels, one more on each side: a fill
     # rounds its subpixel vertices to the nearest pixel)
-    lo = np.array([polys[i].min(axis=0) for i in tex]) >> SUBPIXEL_BITS
-    hi = np.array([polys[i].max(axis=0) for i in tex]) >> SUBPIXEL_BITS
+    pts = [polys[i] for i in tex]
+    starts = np.cumsum([0] + [len(p) for p in pts[:-1]])
+    pts = np.concatenate(pts)
+    lo = np.minimum.reduceat(pts, starts, axis=0) >> SUBPIXEL_BITS
+    hi = np.maximum.reduceat(pts, starts, axis=0) >> SUBPIXEL_BITS
     box = (max(int(lo[:, 1].min()), 0), min(int(hi[:, 1].max()) + 1, H),
            max(int(lo[:, 0].min()), 0), min(int(hi[:, 0].max()) + 1, W))
     return box, _column_groups(lo - 1, hi + 2, box)

@@ -93,22 +93,33 @@ class Scenery:
 
     def wire_lines(self, s_m: float) -> list[np.ndarray]:
         """Overhead wires in view, each a polyline (n, 3) of (s, d, y) relative to the camera."""
-        out = []
+        pts, keep = self.wire_points(s_m)
+        return [p[k] for p, k in zip(pts, keep, strict=True)]
+
+    def wire_points(self, s_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`wire_lines` as arrays: every wire in view at 7 points, (n, 7, 3) (s, d, y)
+        relative to the camera, and (n, 7) bool, the points in the polyline (those more
+        than 1 m ahead; at least two)."""
+        if not self.wires:
+            return np.zeros((0, 7, 3)), np.zeros((0, 7), dtype=bool)
         P = self.period_m
         base = math.floor((s_m - VIEW_BEHIND_M) / P) * P
-        for rep in (base, base + P):
-            for s0, s1, d, y, sag in self.wires:
-                a, b = s0 + rep - s_m, s1 + rep - s_m
-                if b < 1.0 or a > VIEW_AHEAD_M:
-                    continue
-                t = np.linspace(0.0, 1.0, 7)
-                s = a + t * (b - a)
-                keep = s > 1.0
-                if keep.sum() < 2:
-                    continue
-                out.append(np.stack([s, np.full_like(s, d), y - sag * 4 * t * (1 - t)],
-                                    axis=1)[keep])
-        return out
+        w = self._wire_array()
+        a = np.concatenate([w[:, 0] + base - s_m, w[:, 0] + (base + P) - s_m])
+        b = np.concatenate([w[:, 1] + base - s_m, w[:, 1] + (base + P) - s_m])
+        rows = np.concatenate([w, w])
+        t = np.linspace(0.0, 1.0, 7)
+        s = a[:, None] + t * (b - a)[:, None]
+        keep = s > 1.0
+        ok = ~((b < 1.0) | (a > VIEW_AHEAD_M)) & (keep.sum(axis=1) >= 2)
+        s, keep, rows = s[ok], keep[ok], rows[ok]
+        y = rows[:, 3:4] - rows[:, 4:5] * 4 * t * (1 - t)
+        return np.stack([s, np.broadcast_to(rows[:, 2:3], s.shape), y], axis=2), keep
+
+    def _wire_array(self) -> np.ndarray:
+        if getattr(self, "_wires_np", None) is None:
+            self._wires_np = np.asarray(self.wires, dtype=np.float64).reshape(-1, 5)
+        return self._wires_np
 
     def shadows(self, offset_per_m: tuple[float, float]) -> list[tuple[np.ndarray, str]]:
         """Shadow polygons on the ground, ((n, 2) arrays of (s, d), kind) for a sun that

@@ -586,14 +586,18 @@ class VariedRenderer(Renderer):
         (a, b, c0, c1), parts = draw(placed, img, obj, pose, self.scn.camera.height_m,
                                      self.K, R, haze=self._haze_fn(spec),
                                      horizon_row=horizon - 40.0)
-        for line in world.scenery.wire_lines(pose.s_m):
-            x, z = road_to_ground(line[:, 0], line[:, 1], pose)
-            P = np.stack([x, self.scn.camera.height_m - line[:, 2], z], axis=1) @ R.T
-            if P[:, 2].min() < 1.0:
-                continue
+        wires, keep = world.scenery.wire_points(pose.s_m)
+        if len(wires):
+            # all wires at once; a wire with a point nearer than 1 m is left out
+            x, z = road_to_ground(wires[..., 0], wires[..., 1], pose)
+            P = np.stack([x, self.scn.camera.height_m - wires[..., 2], z], axis=-1) @ R.T
+            near = np.where(keep, P[..., 2], np.inf).min(axis=1) < 1.0
             q = P @ self.K.T
-            uv = np.rint(q[:, :2] / q[:, 2:3] * 16).astype(np.int32)
-            cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
+            with np.errstate(divide="ignore", invalid="ignore"):    # (points left out)
+                uv = np.rint(q[..., :2] / q[..., 2:3] * 16).astype(np.int32)
+            lines = [u[k] for u, k, n in zip(uv, keep, near, strict=True) if not n]
+            if lines:
+                cv2.polylines(img, lines, False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
         if b > a and c1 > c0:
             # foliage texture: out *= 1 + amp * noise where the foliage is (elsewhere the
             # factor is exactly 1: only the boxes that hold foliage are multiplied)
