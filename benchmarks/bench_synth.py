@@ -11,15 +11,26 @@ row renders the one sequence the benchmark always used, side by side. The target
 50 frames/s with labels on one core. The load average is printed because other jobs on the
 machine slow every wall-clock figure; frames per CPU-second (one thread) is what one idle
 core gives. ``--rounds`` repeats every row and prints each round and the median.
+
+``--against REV`` (a git revision of this repository) also renders the highway rows'
+frames with the generator of ``REV`` in the same process, frame by frame alternating with
+this checkout's (so both see the same machine), and prints the ratio of their CPU time
+per frame, this checkout against ``REV``, and whether the two give the same frames.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import multiprocessing as mp
 import os
+import re
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 TARGET_FPS = 50.0
 SEEDS = (1, 2, 3, 4, 5, 6)
@@ -48,6 +59,62 @@ def _time_render(scenario: str, frames: int, conditions, labels: bool,
     return n / (time.perf_counter() - t), n / (time.process_time() - c)
 
 
+def _load_revision(rev: str, into: str):
+    """``synthetic_data`` of git revision ``rev`` as the package ``synthetic_data_rev``
+    (its files copied under ``into`` with their imports renamed)."""
+    root = Path(__file__).resolve().parents[1]
+    tar = subprocess.run(["git", "-C", str(root), "archive", rev, "synthetic_data"],
+                         check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", into], input=tar, check=True)
+    pkg = Path(into) / "synthetic_data_rev"
+    (Path(into) / "synthetic_data").rename(pkg)
+    for f in pkg.glob("*.py"):
+        f.write_text(re.sub(r"\bsynthetic_data\b", "synthetic_data_rev", f.read_text()))
+    sys.path.insert(0, into)
+    return importlib.import_module("synthetic_data_rev.sequence")
+
+
+def _time_against(rev: str, frames: int, rounds: int) -> None:
+    """CPU time per frame (with labels) of this checkout and of ``rev``, alternating frame
+    by frame over the highway rows' sequences; same frames or not."""
+    import numpy as np
+
+    from synthetic_data.sequence import Scene
+    with tempfile.TemporaryDirectory() as tmp:
+        old_seq = _load_revision(rev, tmp)
+        pairs = [(Scene("highway", s, None), old_seq.Scene("highway", s, None))
+                 for s in SEEDS]
+        per = max(1, frames // len(pairs))
+        for new, old in pairs:
+            new.frame(0), old.frame(0)
+        ratios, same = [], True
+        for k in range(rounds):
+            t_new = t_old = 0.0
+            for j, (new, old) in enumerate(pairs):
+                for i in range(1, per + 1):
+                    order = (new, old) if (i + j + k) % 2 else (old, new)
+                    got = {}
+                    for scene in order:
+                        c = time.process_time()
+                        got[scene is new] = scene.frame(i)
+                        dt = time.process_time() - c
+                        if scene is new:
+                            t_new += dt
+                        else:
+                            t_old += dt
+                    a, b = got[True], got[False]
+                    same &= (np.array_equal(a.rgb, b.rgb) and np.array_equal(a.mask, b.mask)
+                             and a.label == b.label)
+            n = per * len(pairs)
+            ratios.append(t_old / t_new)
+            print(f"[{k + 1}/{rounds}] against {rev}: this checkout {n / t_new:6.1f}, {rev} "
+                  f"{n / t_old:6.1f} frames per CPU-second with labels; ratio "
+                  f"{t_old / t_new:.3f}")
+        print(f"  ratio this checkout / {rev} (CPU time per frame, alternating): median "
+              f"{statistics.median(ratios):.3f} ({min(ratios):.3f}-{max(ratios):.3f}); "
+              f"frames, masks and labels {'identical' if same else 'DIFFERENT'}")
+
+
 def _worker(args) -> tuple[int, float]:
     scenario, frames, seed = args
     from synthetic_data.sequence import Scene
@@ -64,6 +131,8 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--rounds", type=int, default=1)
+    p.add_argument("--against", metavar="REV", default=None,
+                   help="also time the generator of this git revision, alternating")
     a = p.parse_args(argv)
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     rows = [
@@ -89,6 +158,8 @@ def main(argv=None) -> int:
             fps = statistics.median(v[0] for v in vals)
             cpu = statistics.median(v[1] for v in vals)
             print(f"  {name:38s} {fps:7.1f} frames/s wall, {cpu:7.1f} per CPU-second")
+    if a.against:
+        _time_against(a.against, a.frames, max(a.rounds, 1))
     if a.workers > 1:
         ctx = mp.get_context("spawn")
         t = time.perf_counter()
