@@ -583,25 +583,32 @@ class VariedRenderer(Renderer):
                 placed.append(Placed(shapes, rel, veh.d_m))
         img = out.numpy()
         horizon = self.scn.camera.cy - self.scn.camera.fy * math.tan(spec.pitch)
-        a, b, c0, c1 = draw(placed, img, obj, pose, self.scn.camera.height_m, self.K, R,
-                            haze=self._haze_fn(spec), horizon_row=horizon - 40.0)
-        for line in world.scenery.wire_lines(pose.s_m):
-            x, z = road_to_ground(line[:, 0], line[:, 1], pose)
-            P = np.stack([x, self.scn.camera.height_m - line[:, 2], z], axis=1) @ R.T
-            if P[:, 2].min() < 1.0:
-                continue
+        (a, b, c0, c1), parts = draw(placed, img, obj, pose, self.scn.camera.height_m,
+                                     self.K, R, haze=self._haze_fn(spec),
+                                     horizon_row=horizon - 40.0)
+        wires, keep = world.scenery.wire_points(pose.s_m)
+        if len(wires):
+            # all wires at once; a wire with a point nearer than 1 m is left out
+            x, z = road_to_ground(wires[..., 0], wires[..., 1], pose)
+            P = np.stack([x, self.scn.camera.height_m - wires[..., 2], z], axis=-1) @ R.T
+            near = np.where(keep, P[..., 2], np.inf).min(axis=1) < 1.0
             q = P @ self.K.T
-            uv = np.rint(q[:, :2] / q[:, 2:3] * 16).astype(np.int32)
-            cv2.polylines(img, [uv], False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
+            with np.errstate(divide="ignore", invalid="ignore"):    # (points left out)
+                uv = np.rint(q[..., :2] / q[..., 2:3] * 16).astype(np.int32)
+            lines = [u[k] for u, k, n in zip(uv, keep, near, strict=True) if not n]
+            if lines:
+                cv2.polylines(img, lines, False, (42.0, 42.0, 44.0), 1, cv2.LINE_8, 4)
         if b > a and c1 > c0:
-            # foliage texture: out *= 1 + amp * noise over the box the foliage covers
-            amp = cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT_F)
+            # foliage texture: out *= 1 + amp * noise where the foliage is (elsewhere the
+            # factor is exactly 1: only the boxes that hold foliage are multiplied)
             oy, ox = (int(v) for v in spec.rng.integers(0, self.pad, 2))
-            cv2.multiply(amp, self.object_noise[oy + a:oy + b, ox + c0:ox + c1].numpy(),
-                         dst=amp)
-            amp += np.float32(1.0)
-            box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
-            cv2.multiply(box, cv2.cvtColor(amp, cv2.COLOR_GRAY2RGB), dst=box)
+            noise = self.object_noise.numpy()
+            for a, b, c0, c1 in parts:
+                amp = cv2.LUT(obj[a:b, c0:c1], _MATERIAL_LUT_F)
+                cv2.multiply(amp, noise[oy + a:oy + b, ox + c0:ox + c1], dst=amp)
+                amp += np.float32(1.0)
+                box = img[a:b, c0:c1]      # (OpenCV: a third of torch's broadcast multiply)
+                cv2.multiply(box, cv2.cvtColor(amp, cv2.COLOR_GRAY2RGB), dst=box)
 
     @staticmethod
     def _road_cover(layout, d: torch.Tensor, fw: torch.Tensor, raised, step: int = 1):
@@ -660,6 +667,10 @@ def _double_columns(x: torch.Tensor, width: int) -> torch.Tensor:
 
 
 def _double_columns_np(x: np.ndarray, width: int) -> np.ndarray:
+    if width == 2 * x.shape[1] and x.flags.c_contiguous:
+        # (h, w) -> (h, w, 2), each value twice, is the (h, 2 w) image: OpenCV's merge
+        # copies at a fraction of the resize's cost (uint8: a sixth)
+        return cv2.merge([x, x]).reshape(x.shape[0], width)
     return cv2.resize(x, (width, x.shape[0]), interpolation=cv2.INTER_NEAREST)
 
 
