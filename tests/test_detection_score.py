@@ -100,3 +100,33 @@ def test_fit_judges_real_labels_in_the_image_with_pitch_jitter(scene, monkeypatc
     with pytest.raises(ValueError, match="detection_score"):
         Fitter(ckpt, frames, dataclasses.replace(cfg, detection_score="pixels")).run(
             progress=False)
+
+
+def test_area_score_is_the_ego_lane_area_f_measure(scene):
+    # the ego lane's borders as real labels: the lanes the head finds on these frames give
+    # nearly the labelled area; borders moved outwards on the near half of the rows (a
+    # kerb beyond the paint) lose area there, and more the further they move
+    ckpt, frames, names = scene
+    th = ckpt.thresholds
+
+    def score(k):
+        return DetectionScorer(ckpt, _shift_near_rows(frames, 0.5, k), names,
+                               area=True).scores(th)
+
+    exact, off, far_off = score(0.0), score(3.0), score(10.0)
+    assert np.all(exact > 0.95), exact
+    assert np.all(off < exact) and np.all(far_off < off), (exact, off, far_off)
+
+
+def test_ego_area_f_counts_rows_without_a_prediction_as_missed():
+    from training.detection import ego_area_f
+
+    lab = [np.array([[100.0, 200], [100, 299]]), np.array([[300.0, 200], [300, 299]])]
+    assert ego_area_f(lab, lab) == pytest.approx(1.0)
+    # predicted over the lower half of the rows only (and the 5 rows a prediction's end
+    # reaches, as in eval): 55 of the 100 rows found, none false
+    half = [np.array([[p[0, 0], 250.0], [p[1, 0], 299.0]]) for p in lab]
+    assert ego_area_f(half, lab) == pytest.approx(2 * 55 / (100 + 55))
+    # a lane one border too far: 100 px of 200 right, 100 px false
+    wide = [lab[0], lab[1] + [100.0, 0.0]]
+    assert ego_area_f(wide, lab) == pytest.approx(2 * 200 / (200 + 300))

@@ -89,8 +89,9 @@ class DetectionScorer:
     """
 
     def __init__(self, ckpt: Checkpoint, frames, names: list[str], tol_m: float = TOL_M,
-                 tol_px: float | None = None, pitch_jitter_rad: float = 0.0):
-        self.ckpt, self.tol_m, self.tol_px = ckpt, tol_m, tol_px
+                 tol_px: float | None = None, pitch_jitter_rad: float = 0.0,
+                 area: bool = False):
+        self.ckpt, self.tol_m, self.tol_px, self.area = ckpt, tol_m, tol_px, area
         # the opening and blob removal act on the whole frame, so the region is too
         self.roi = roi_mask_u8(ckpt.image_size, ckpt.roi)
         self.H = np.asarray(ckpt.image_to_bev, np.float64)
@@ -201,6 +202,10 @@ class DetectionScorer:
         if not res.detected:
             return 0.0
         shares = []
+        if self.area:
+            pred = [np.asarray(lane_image_points(c, frame.view), np.float64).reshape(-1, 2)
+                    for c in (res.left, res.right)]
+            return ego_area_f(pred, frame.ego_img)
         if self.tol_px:
             for coeffs, lab, tol in zip((res.left, res.right), frame.ego_img, frame.tol_img,
                                         strict=True):
@@ -222,6 +227,46 @@ class DetectionScorer:
     def score(self, th) -> float:
         """Mean over the frames with ego labels of :meth:`frame_score`."""
         return float(np.mean(self.scores(th))) if self.scored else 0.0
+
+
+def _along_rows(points: np.ndarray, rows: np.ndarray,
+                reach_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """x of a polyline (N, 2) at ``rows`` by linear interpolation, and where it is defined
+    (inside its row span widened by ``reach_px``)."""
+    if len(points) == 0:
+        return np.zeros(len(rows)), np.zeros(len(rows), bool)
+    order = np.argsort(points[:, 1], kind="stable")
+    py, px = points[order, 1], points[order, 0]
+    inside = (rows >= py[0] - reach_px) & (rows <= py[-1] + reach_px)
+    return np.interp(rows, py, px), inside
+
+
+def ego_area_f(pred: list[np.ndarray], labels: list[np.ndarray]) -> float:
+    """F-measure (Dice) of the ego-lane area in the image, row by row: the span between the
+    predicted left and right lanes (image (x, y) polylines) against the span between the
+    labelled left and right borders, over the rows both labelled borders cover. The
+    KITTI road benchmark's pixel F of one frame, from polylines.
+
+    Example:
+        >>> import numpy as np
+        >>> lab = [np.array([[100.0, 200], [100, 300]]), np.array([[300.0, 200], [300, 300]])]
+        >>> pred = [np.array([[150.0, 200], [150, 300]]), np.array([[300.0, 200], [300, 300]])]
+        >>> round(ego_area_f(pred, lab), 3)   # 150 of 200 px per row found, nothing false
+        0.857
+    """
+    lo = max(float(lab[:, 1].min()) for lab in labels)
+    hi = min(float(lab[:, 1].max()) for lab in labels)
+    if hi < lo:
+        return 0.0
+    rows = np.arange(np.ceil(lo), np.floor(hi) + 1.0)
+    (gl, _), (gr, _) = (_along_rows(lab, rows) for lab in labels)
+    (pl, okl), (pr, okr) = (_along_rows(p, rows, _REACH_PX) for p in pred)
+    have = okl & okr
+    label_area = np.clip(gr - gl, 0, None).sum()
+    pred_area = np.where(have, np.clip(pr - pl, 0, None), 0.0).sum()
+    inter = np.where(have, np.clip(np.minimum(gr, pr) - np.maximum(gl, pl), 0, None), 0.0)
+    total = label_area + pred_area
+    return float(2.0 * inter.sum() / total) if total > 0 else 0.0
 
 
 class _Judge:

@@ -74,7 +74,9 @@ class FitConfig:
     detection_tol_m: float = 0.3
     # where the detection stage judges a found lane against the labels: "image" (TuSimple's
     # 20 px per 1280 px of width at each labelled row, widened by the lane's slant: where
-    # lanes are drawn and scored) or "road" (within detection_tol_m on the road plane)
+    # lanes are drawn and scored), "road" (within detection_tol_m on the road plane) or
+    # "area" (the F-measure of the ego-lane area between the lanes in the image, as the
+    # KITTI road benchmark scores: training.detection.ego_area_f)
     detection_score: str = "image"
     # the detection stage also scores each fit frame through the camera pitched this much
     # up and down (training.detection.DetectionScorer): real labels only, where the other
@@ -424,15 +426,15 @@ class Fitter:
         ``self.detection_trace``."""
         from training.detection import DetectionScorer, image_tolerance_px, tune_for_detection
 
-        if self.cfg.detection_score not in ("image", "road"):
+        if self.cfg.detection_score not in ("image", "road", "area"):
             raise ValueError(f"detection_score {self.cfg.detection_score!r}: expected "
-                             "'image' or 'road'")
+                             "'image', 'road' or 'area'")
         tol_px = image_tolerance_px(ckpt.image_size[0]) \
             if self.cfg.detection_score == "image" else None
         real = any(f.ego is not None and f.ego_bev is None for f in self.frames)
         jitter = self.cfg.detection_pitch_jitter_rad if real else 0.0
         scorer = DetectionScorer(ckpt, self.frames, self.names, self.cfg.detection_tol_m,
-                                 tol_px, jitter)
+                                 tol_px, jitter, area=self.cfg.detection_score == "area")
         planes = set(self.names)
         candidates = tuple(n for n in BAND_RANGES if n in planes and
                            n in self.cfg.candidate_bands)

@@ -65,10 +65,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "stage alone from the start's bands (real labels are too coarse for "
                         "pixel losses: a start fitted on synthetic frames, refined by the "
                         "lanes it finds)")
-    p.add_argument("--detection-score", choices=["image", "road"], default="image",
+    p.add_argument("--detection-score", choices=["image", "road", "area"], default="image",
                    help="how the detection stage judges the lanes it finds against the labels: "
                         "in the image, within TuSimple's 20 px (per 1280 px of width) at each "
-                        "labelled row (default), or on the road, within 0.3 m")
+                        "labelled row (default); on the road, within 0.3 m; or by the "
+                        "F-measure of the ego-lane area between them in the image, as the "
+                        "KITTI road benchmark scores")
     p.add_argument("--tune-detection", action="store_true",
                    help="last, switch and move bands while the lanes found on the fit "
                         "frames improve (slower; see docs/fitting.md)")
