@@ -48,8 +48,9 @@ README_BAG_FRAMES = ("0011_100", "0011_350", "0056_150", "0056_500")
 # a new camera from a few labelled frames: its geometry from the labels, the bands of the
 # synthetic-only preset refined by the lanes they find (docs/fitting.md)
 NEW_CAMERA = ["--init", "highway", "--bands", BANDS, "--threshold-fit", "detection"]
-# the KITTI camera is the highway preset's: the bands only
-KITTI_RECIPE = NEW_CAMERA + ["--thresholds-only"]
+# the KITTI camera is the highway preset's: the bands only, judged by the ego-lane area
+# as the KITTI road benchmark scores it
+KITTI_RECIPE = NEW_CAMERA + ["--thresholds-only", "--detection-score", "area"]
 
 
 def run(args: list[str]) -> None:
