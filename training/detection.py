@@ -232,7 +232,9 @@ class DetectionScorer:
 def _along_rows(points: np.ndarray, rows: np.ndarray,
                 reach_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """x of a polyline (N, 2) at ``rows`` by linear interpolation, and where it is defined
-    (inside its row span widened by ``reach_px``)."""
+    (inside its row span widened by ``reach_px``). Not ``tusimple.sample_lane``: its ``-2``
+    for "absent" is a real x for a lane that leaves the image on the left, whose area
+    counts."""
     if len(points) == 0:
         return np.zeros(len(rows)), np.zeros(len(rows), bool)
     order = np.argsort(points[:, 1], kind="stable")
