@@ -337,10 +337,7 @@ class VariedRenderer(Renderer):
         ids = torch.index_select(self._ids_both, 0, base.view(-1)).view(base.shape)
         # the mip level of the lateral footprint, constant along a run of columns
         cv2.add(base_np, _repeat_columns(cs.level_np(fw_runs), GEOMETRY_STEP, W), dst=base_np)
-        # (index_select gathers float32 from int64 indices ~1.4x faster than from int32:
-        # one conversion pays for itself over the 4-6 table lookups below)
-        idx = base.to(torch.int64)
-        del base
+        idx = base
         albedo = [cs.lookup(idx, ch) for ch in ("r", "g", "b")]
         # along the road (dashes, textures, shading) every other column is enough
         snow, shaded, rain = (cond.get(k, 0.0) for k in ("snow", "shadow", "rain"))
