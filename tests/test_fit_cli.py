@@ -53,3 +53,38 @@ def test_fit_bad_data_is_named(tmp_path, capsys, args, message):
     assert main(["fit", *args, "--init", "gem-handset", "--out", str(tmp_path / "x.json")]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_fit_holds_a_given_focal_length(tmp_path, capsys):
+    # TuSimple's six frames from the KITTI-camera start: the width-scaled 743 px is not
+    # this camera's; a focal length the user knows is held, the pose fitted around it
+    data = shared_path("tusimple_lanenet")
+    outs = {}
+    for fx in (None, 1400.0):
+        out = tmp_path / f"tu_{fx}.json"
+        assert main(["fit", "--data", str(data), "--format", "tusimple-masks", "--frames", "3",
+                     "--steps", "60", "--init", "highway", "--geometry-only", "--out", str(out),
+                     *(["--fx", str(fx)] if fx else [])]) == 0
+        outs[fx] = load(out)
+    assert outs[None].camera["fx"] == pytest.approx(721.5 * 1280 / 1242)
+    given = outs[1400.0].camera
+    assert given["fx"] == pytest.approx(1400.0) and given["fy"] == pytest.approx(1400.0)
+    assert "focal length 1400 px (given)" in capsys.readouterr().out
+    # the same road seen by a longer lens: the pose's horizon row is where the labels put
+    # it, whatever the focal length (within a few rows)
+    def horizon(c):
+        import math
+        return c["cy"] - c["fy"] * math.tan(c["pitch"])
+    assert abs(horizon(given) - horizon(outs[None].camera)) < 6.0
+
+
+def test_fit_bad_focal_length_is_one_line(tmp_path, capsys):
+    out = tmp_path / "x.json"
+    assert main(["fit", "--render", "gem", "--fx", "900", "--init", "gem-handset",
+                 "--out", str(out)]) == 2
+    assert "--fx is for --data" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:   # argparse: usage and one error line
+        main(["fit", "--render", "gem", "--fx", "0", "--out", str(out)])
+    assert exc.value.code == 2
+    assert "--fx: expected a focal length in pixels" in capsys.readouterr().err
+    assert not out.exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from lanetorch.checkpoint import Checkpoint, from_camera
+from lanetorch.geometry.camera import bev_range_m
 
 
 def adapt_to_image_size(ckpt: Checkpoint, image_size: tuple[int, int]) -> Checkpoint:
@@ -27,3 +28,33 @@ def adapt_to_image_size(ckpt: Checkpoint, image_size: tuple[int, int]) -> Checkp
                        morphology=ckpt.morphology, line_fit=ckpt.line_fit,
                        denoise=ckpt.denoise, calibration=ckpt.calibration,
                        notes=f"{ckpt.name} adapted to {image_size[0]}x{image_size[1]}")
+
+
+def with_focal_length(ckpt: Checkpoint, fx_px: float) -> Checkpoint:
+    """``ckpt`` with the camera's focal length ``fx_px`` (pixels; ``fy`` scaled alike), its
+    pose refocused so that the horizon row and the lanes' slopes in the image stay
+    (``road_calibration.focal.refocus``), and the bird's-eye range of the refocused camera
+    (:func:`lanetorch.geometry.camera.bev_range_m`): a focal length given for a real camera,
+    whose start came from another one. The thresholds and the head stay.
+
+    Example:
+        >>> from lanetorch.checkpoint import load_preset
+        >>> hw = load_preset("highway")
+        >>> c = with_focal_length(hw, 1000.0).camera
+        >>> round(c["fx"]), round(c["cy"] - c["fy"] * __import__("math").tan(c["pitch"]), 1)
+        (1000, 170.6)
+    """
+    from training.road_calibration.focal import refocus
+
+    if not ckpt.camera:
+        raise ValueError(f"checkpoint '{ckpt.name}' has no camera block to refocus")
+    cam = dict(ckpt.camera)
+    cam.pop("z_near_m")
+    cam = refocus(cam, float(fx_px))
+    z_near, z_far = bev_range_m(cam, ckpt.image_size)
+    rows = max(1, int(round((z_far - z_near) / ckpt.metres_per_pixel[1])))
+    return from_camera(ckpt.name, ckpt.image_size, (ckpt.bev_size[0], rows),
+                       ckpt.metres_per_pixel, z_near, cam, thresholds=ckpt.thresholds,
+                       roi=ckpt.roi, morphology=ckpt.morphology, line_fit=ckpt.line_fit,
+                       denoise=ckpt.denoise, calibration=ckpt.calibration,
+                       notes=f"{ckpt.name} refocused to fx {fx_px:.0f} px")

@@ -51,6 +51,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="random seed of the rendered drives (--render) and of the fit")
     p.add_argument("--lane-width-m", type=types.LANE_WIDTH_M, default=3.6, metavar="M",
                    help="lane width assumed where labels carry none (real data)")
+    p.add_argument("--fx", type=types.FOCAL_PX, default=None, metavar="PX",
+                   help="with --data: the camera's focal length in pixels at the frames' size "
+                        "(its data sheet, `lanetorch calibrate`, `lanetorch calibrate-road`), "
+                        "held by the fit (default: the start's, scaled with the width)")
     p.add_argument("--name", help="name of the fitted checkpoint (default: from --out)")
     p.add_argument("--geometry-only", action="store_true", help="keep the thresholds")
     p.add_argument("--thresholds-only", action="store_true", help="keep the geometry")
@@ -159,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     from lanetorch.geometry.bonnet import bonnet_top_rows, region_above
     from lanetorch.io.frames import read_image
     from lanetorch.io.labels import read_labels
-    from training.adapt import adapt_to_image_size
+    from training.adapt import adapt_to_image_size, with_focal_length
     from training.dataset import load_frames, render_frames
     from training.fit import FitConfig, candidate_thresholds
     from training.report import plot_loss_curves, write_report
@@ -200,6 +204,8 @@ def run(args: argparse.Namespace) -> int:
         if cfg.select_bands or cfg.tune_detection:
             features_for = dataclasses.replace(init, thresholds=candidate_thresholds(
                 init.thresholds, cfg.candidate_bands))
+        if args.render and args.fx is not None:
+            raise InputError("--fx is for --data: the generator's camera is the scenario's")
         if args.render:
             data = f"synthetic {args.render} seed {args.seed} ({args.conditions or 'clear'})"
             sets = (args.conditions or "").split(";")
@@ -224,6 +230,11 @@ def run(args: argparse.Namespace) -> int:
                 h, w = read_image(labelled[args.skip].image_path).shape[:2]
                 init = adapt_to_image_size(init, (w, h))
                 features_for = adapt_to_image_size(features_for, (w, h))
+                if args.fx is not None:
+                    init = with_focal_length(init, args.fx)
+                    features_for = with_focal_length(features_for, args.fx)
+                    print(f"focal length {args.fx:.0f} px (given), held; the start's pose "
+                          "refocused to keep its horizon")
                 # the car's bonnet (and burnt-in text) is no road: out of the region of
                 # interest, and the bird's-eye view starts above it
                 chosen = labelled[args.skip:args.skip + args.frames if args.frames else None]
