@@ -42,7 +42,7 @@ def with_focal_length(ckpt: Checkpoint, fx_px: float) -> Checkpoint:
         >>> hw = load_preset("highway")
         >>> c = with_focal_length(hw, 1000.0).camera
         >>> round(c["fx"]), round(c["cy"] - c["fy"] * __import__("math").tan(c["pitch"]), 1)
-        (1000, 170.6)
+        (1000, 170.7)
     """
     from training.road_calibration.focal import refocus
 

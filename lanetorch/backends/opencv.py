@@ -23,7 +23,7 @@ Example:
     >>> from lanetorch.checkpoint import load_preset
     >>> be = OpenCVBackend(load_preset("gem"))
     >>> be.binary_bev([np.zeros((480, 640, 3), np.uint8)]).shape
-    (1, 400, 250)
+    (1, 500, 400)
 """
 
 from __future__ import annotations

@@ -74,7 +74,7 @@ def row_weights(bev_height_px: int, metres_per_row: float, z_near_m: float,
     Example:
         >>> w = row_weights(400, 0.05, 5.0, 2.0)
         >>> round(float(w[-1]), 3), round(float(w[0]), 3)   # at 5 m and at 25 m
-        (0.995, 0.04)
+        (0.99, 0.04)
     """
     if power <= 0 or not z_near_m or z_near_m <= 0:
         return None

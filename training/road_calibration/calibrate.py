@@ -479,7 +479,8 @@ def calibrate_road(frames: list[np.ndarray], config: RoadCalibrationConfig | Non
 
     Example:
         >>> from synthetic_data import render_sequence               # doctest: +SKIP
-        >>> frames = [f.rgb[..., ::-1].copy() for f in render_sequence("highway", 40)]
+        >>> frames = [f.rgb[..., ::-1].copy()                        # doctest: +SKIP
+        ...           for f in render_sequence("highway", 40)]
         >>> result = calibrate_road(frames)                          # doctest: +SKIP
         >>> result.report["camera"]["height_m"]                      # doctest: +SKIP
         1.65
