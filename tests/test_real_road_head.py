@@ -70,6 +70,19 @@ def test_a_lane_bounded_by_an_unpainted_kerb_is_put_at_the_lane_width_and_said_s
     assert abs(_x_bottom_m(result.right) - 1.65) < 0.1
 
 
+def test_in_a_sequence_the_lane_is_put_at_the_width_the_road_was_seen_with():
+    # a 4.2 m lane seen whole, then its left line worn away: in a sequence the left lane is
+    # put where the road's lanes were seen (4.2 m), not at the 3.3 m prior
+    tracker = LaneTracker(real_road_head(infer_width_m=3.3), BEV, MPP, HEIGHT_M)
+    assert tracker.update(_binary(-2.1, 2.1)).inferred is None
+    tracker.frames_since_good = 1          # no look-ahead: a fresh search, as after a gap
+    worn = tracker.update(_binary(2.1))
+    assert worn.status == "fitted" and worn.inferred == "left"
+    assert abs(_x_bottom_m(worn.fit.left.coeffs) + 2.1) < 0.1
+    tracker.reset()                        # a new sequence: back to the prior
+    assert abs(_x_bottom_m(tracker.update(_binary(2.1)).fit.left.coeffs) + 1.2) < 0.1
+
+
 def test_an_arrow_on_the_centre_line_is_not_a_lane_base():
     # an arrow painted 0.2 m right of the camera's centre line, one candidate per side
     road = _binary(-1.65, 0.2, 1.65)

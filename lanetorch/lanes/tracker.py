@@ -170,11 +170,20 @@ class LaneTracker:
         width = measure.lane_width_m(fit.left.coeffs, fit.right.coeffs, y, self.mpp[0])[0]
         return float(abs(width - expected) + p.pair_rank_cost_m * rank)
 
+    def _seen_width_px(self) -> np.ndarray:
+        """Bird's-eye columns, as polynomial coefficients in the row: how far the right lane
+        lies from the left. The median of the last ``n_average`` fits of this sequence that
+        saw both lanes (a road keeps its lane width, and the camera its pitch, for longer
+        than a dashed line stays out of sight), else ``infer_width_m`` at every row."""
+        if self.widths:
+            return np.median(np.stack(self.widths), axis=0)
+        return np.array([0.0, 0.0, self.params.infer_width_m / self.mpp[0]])
+
     def _infer_other_side(self, fit: LineFit) -> LineFit | None:
-        """``fit`` with its missing or implausible lane replaced by one ``infer_width_m``
-        from the lane that was found strongly (at least twice ``min_lane_pixels``, over
-        more than half the view's rows, on its own side of the camera); None if neither
-        was."""
+        """``fit`` with its missing or implausible lane replaced by one at the lane width
+        (:meth:`_seen_width_px`) from the lane that was found strongly (at least twice
+        ``min_lane_pixels``, over more than half the view's rows, on its own side of the
+        camera); None if neither was."""
         p = self.params
         w, h = self.bev_size
         best = None
@@ -190,14 +199,17 @@ class LaneTracker:
         if best is None:
             return None
         side, line = best
-        shift = p.infer_width_m / self.mpp[0] * (1 if side == "left" else -1)
-        other = LaneLine(line.coeffs + np.array([0.0, 0.0, shift]), line.xs[:0], line.ys[:0])
+        shift = self._seen_width_px() * (1 if side == "left" else -1)
+        other = LaneLine(line.coeffs + shift, line.xs[:0], line.ys[:0])
         left, right = (line, other) if side == "left" else (other, line)
         out = LineFit(left, right, fit.windows, f"inferred-{'right' if side == 'left' else 'left'}")
         return out if not self._check(out) else None
 
     def reset(self) -> None:
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.params.n_average)
+        # right minus left coefficients of the recent fits that saw both lanes; kept when
+        # the lanes are lost, forgotten only when a new sequence starts
+        self.widths: deque[np.ndarray] = deque(maxlen=self.params.n_average)
         self.last_fit: LineFit | None = None
         self.frames_since_good = 0
 
@@ -225,6 +237,8 @@ class LaneTracker:
             right = np.mean([h[1] for h in self.history], axis=0)
             inferred = fit.method.removeprefix("inferred-") \
                 if fit.method.startswith("inferred-") else None
+            if inferred is None:
+                self.widths.append(fit.right.coeffs - fit.left.coeffs)
             return self._measure(TrackResult("fitted", left, right, fit, inferred=inferred))
         self.frames_since_good += 1
         if self.history and self.frames_since_good <= self.params.keep_last_frames:
