@@ -15,7 +15,8 @@ core gives. ``--rounds`` repeats every row and prints each round and the median.
 ``--against REV`` (a git revision of this repository) also renders the highway rows'
 frames with the generator of ``REV`` in the same process, frame by frame alternating with
 this checkout's (so both see the same machine), and prints the ratio of their CPU time
-per frame, this checkout against ``REV``, and whether the two give the same frames.
+per frame (``REV``'s over this checkout's: above 1 means this checkout is faster), and
+whether the two give the same frames.
 """
 
 from __future__ import annotations
@@ -110,7 +111,8 @@ def _time_against(rev: str, frames: int, rounds: int) -> None:
             print(f"[{k + 1}/{rounds}] against {rev}: this checkout {n / t_new:6.1f}, {rev} "
                   f"{n / t_old:6.1f} frames per CPU-second with labels; ratio "
                   f"{t_old / t_new:.3f}")
-        print(f"  ratio this checkout / {rev} (CPU time per frame, alternating): median "
+        print(f"  speed-up of this checkout over {rev} ({rev}'s CPU time per frame / this "
+              f"checkout's, alternating; above 1: faster): median "
               f"{statistics.median(ratios):.3f} ({min(ratios):.3f}-{max(ratios):.3f}); "
               f"frames, masks and labels {'identical' if same else 'DIFFERENT'}")
 
