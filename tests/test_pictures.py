@@ -9,7 +9,14 @@ import pytest
 
 from lanetorch.checkpoint import LineFitParams, load_preset
 from lanetorch.lanes.tracker import LaneTracker
-from lanetorch.output.annotate import LEGEND, birdseye_picture, legend_patch
+from lanetorch.output.annotate import (
+    INFERRED_BGR,
+    LEGEND,
+    RIGHT_BGR,
+    annotate_frame,
+    birdseye_picture,
+    legend_patch,
+)
 from training.report import COLOURS_BGR, _nice_step, plot_loss_curves
 
 
@@ -49,3 +56,27 @@ def test_birdseye_picture_has_a_legend(preset):
     # every entry's colour is in the legend
     for _, colour in LEGEND:
         assert np.all(patch == colour, axis=2).any(), colour
+
+
+def test_a_lane_put_at_the_lane_width_is_drawn_grey_and_said():
+    # paint on the left only: the right lane is inferred, and the picture must not show it
+    # as a line that was seen
+    ckpt = load_preset("highway")
+    wb, hb = ckpt.bev_size
+    binary = np.zeros((hb, wb), np.uint8)
+    x = int(round(wb / 2 - 1.65 / ckpt.metres_per_pixel[0]))
+    cv2.line(binary, (x, 0), (x, hb - 1), 1, 4)
+    result = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel,
+                         ckpt.camera["height_m"]).update(binary)
+    assert result.inferred == "right"
+    w, h = ckpt.image_size
+    frame = np.full((h, w, 3), 90, np.uint8)
+    seen = annotate_frame(frame, result, ckpt, alpha=1.0)
+    assert np.all(seen == INFERRED_BGR, axis=2).sum() > 100
+    assert not np.all(seen == RIGHT_BGR, axis=2).any()
+    # the text box has a third line (curvature, offset, the inferred lane)
+    result.inferred = None
+    plain = annotate_frame(frame, result, ckpt, alpha=1.0)
+    assert np.all(plain == RIGHT_BGR, axis=2).sum() > 100
+    box_rows = lambda img: int((img[:, :40] < 60).all(axis=(1, 2)).sum())  # noqa: E731
+    assert box_rows(seen) > box_rows(plain)

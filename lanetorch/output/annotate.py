@@ -14,6 +14,8 @@ from lanetorch.lanes.tracker import TrackResult
 LANE_FILL_BGR = (0, 200, 0)
 LEFT_BGR, RIGHT_BGR, CURVE_BGR, WINDOW_BGR = (255, 80, 0), (0, 0, 255), (0, 255, 255), (0, 255, 0)
 FAIL_BGR = (0, 0, 255)
+# a lane that was not seen but put at the lane width from the other (``inferred``)
+INFERRED_BGR = (170, 170, 170)
 
 
 def _curve(coeffs: np.ndarray, hb: int) -> np.ndarray:
@@ -40,18 +42,23 @@ def _text(img: np.ndarray, lines: list[str], color=(255, 255, 255)) -> None:
 _SUBPIXEL_BITS = 2  # polygon vertices at 1/4 px
 
 
-def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint
+def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint,
+                  inferred: str | None = None
                   ) -> list[tuple[np.ndarray, tuple[int, int, int]]] | None:
     """The lane area and the two lane lines as (image polygon (N, 2), BGR colour), in
     drawing order; the lines are bands ``max(2, Wb // 80)`` bird's-eye pixels wide, so
-    they thin with distance as painted lines do. None if the region is not all in front
-    of the camera. Bird's-eye x is clipped to the bird's-eye image, as a warp would."""
+    they thin with distance as painted lines do; the ``inferred`` side (``"left"`` /
+    ``"right"``: not seen, put at the lane width) is grey. None if the region is not all
+    in front of the camera. Bird's-eye x is clipped to the bird's-eye image, as a warp
+    would."""
     wb, hb = ckpt.bev_size
     lc, rc = _curve(left, hb), _curve(right, hb)
     half = np.array([max(2, wb // 80) / 2.0, 0.0])
     shapes = [(np.vstack([lc, rc[::-1]]), LANE_FILL_BGR),
-              (np.vstack([lc - half, (lc + half)[::-1]]), LEFT_BGR),
-              (np.vstack([rc - half, (rc + half)[::-1]]), RIGHT_BGR)]
+              (np.vstack([lc - half, (lc + half)[::-1]]),
+               INFERRED_BGR if inferred == "left" else LEFT_BGR),
+              (np.vstack([rc - half, (rc + half)[::-1]]),
+               INFERRED_BGR if inferred == "right" else RIGHT_BGR)]
     pts = np.vstack([poly for poly, _ in shapes])
     u = np.clip(pts[:, 0], -0.5, wb - 0.5)
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = ckpt.bev_to_image
@@ -68,7 +75,8 @@ def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint
 def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
                    alpha: float = 0.35, out: np.ndarray | None = None) -> np.ndarray:
     """The frame with the lane area between the two fits filled and blended, the two lane
-    lines drawn, and curvature and offset written on it (BGR uint8, the frame's size).
+    lines drawn (an inferred one grey, and said), and curvature and offset written on it
+    (BGR uint8, the frame's size).
 
     The bird's-eye shapes are mapped into the image with ``bev_to_image`` (a homography
     maps straight edges to straight edges) and filled there, on the lane's bounding box
@@ -83,7 +91,7 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
         _text(out, ["unable to detect lanes"], FAIL_BGR)
         return out
     h, w = frame_bgr.shape[:2]
-    shapes = lane_polygons(result.left, result.right, ckpt)
+    shapes = lane_polygons(result.left, result.right, ckpt, result.inferred)
     if shapes is not None:
         pts = np.vstack([p for p, _ in shapes])
         x0, y0 = np.clip(np.floor(pts.min(axis=0)).astype(int) - 1, 0, [w, h])
@@ -106,6 +114,8 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
              f"Offset: {abs(result.offset_m or 0):.2f} m {side} of centre"]
     if result.status == "held":
         lines.append("(holding last good fit)")
+    if result.inferred:
+        lines.append(f"({result.inferred} lane not seen: put at the lane width)")
     _text(out, lines)
     return out
 
