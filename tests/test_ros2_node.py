@@ -357,7 +357,12 @@ def test_ros2_node_takes_parameters_namespace_and_compressed_images_at_30hz(
     assert "listening on /car/camera/image_raw" in node_log, node_log
     assert "receiving compressed images" in node_log, node_log
     assert len(seen["annotate"]) == summary["processed"]
-    assert summary["processed"] + summary["dropped"] + summary["lost"] == len(stamps), summary
+    # (on failure: which input frames no output carries, by index, so that a frame lost
+    # before the node's reader matched the player (the first) tells itself from one lost
+    # at the end or in the middle)
+    annotated = {m["stamp_ns"] for m in seen["annotate"]}
+    assert summary["processed"] + summary["dropped"] + summary["lost"] == len(stamps), (
+        summary, [i for i, s in enumerate(stamps) if s not in annotated])
     assert summary["skipped"] == 0, summary
     # the gem preset finds the lanes of the Gazebo frame
     assert all(m["record"]["detected"] for m in seen["lanes"][1:])
