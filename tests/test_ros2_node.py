@@ -311,8 +311,10 @@ def test_ros2_node_annotates_a_10hz_1242x375_bag_like_detect_and_skips_malformed
     assert sockets == 0, "the node opened network sockets: the profile was not applied"
     # every message the player sent is accounted for: processed, skipped, dropped or lost
     assert len(seen["annotate"]) == summary["processed"], (summary, len(seen["annotate"]))
+    annotated = {m["stamp_ns"] for m in seen["annotate"]}
     assert (summary["processed"] + summary["skipped"] + summary["dropped"] + summary["lost"]
-            == len(frames) + n_bad), summary
+            == len(frames) + n_bad), (summary, [i for i, s in enumerate(stamps)
+                                               if s not in annotated])
     # each kind of malformed message is logged once, and the node went on with the frames
     assert node_log.count(f"skipping malformed input (unknown encoding "
                           f"'{UNKNOWN_ENCODING}')") == 1, node_log

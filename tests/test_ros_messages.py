@@ -389,3 +389,34 @@ def test_ros_and_play_import_neither_rospy_nor_rclpy_until_they_start(capsys):
     except ImportError:
         assert main(["ros", "--ros2", "--preset", "gem"]) == 2
         assert "make ros2" in capsys.readouterr().err
+
+
+def test_play_lets_the_last_messages_go_out_before_it_exits(tmp_path):
+    # DDS sends after publish() returns: a player that shut its node down at once lost the
+    # last frame of a bag (45 of 45 published, 44 arrived); it must flush after the last
+    import argparse
+
+    from lanetorch.cli.play import _play
+    from lanetorch.io.progress import Progress
+    from lanetorch.io.rosbag import ImageBagWriter
+    from lanetorch.ros import player
+
+    bag = tmp_path / "a"
+    with ImageBagWriter(bag, "ros2") as writer:
+        for i in range(3):
+            writer.write("camera/image_raw", np.zeros((4, 6, 3), np.uint8),
+                         1_600_000_000_000_000_000 + i * 10_000_000)
+    events = []
+
+    class RecordingSink:
+        def publish(self, msg):
+            events.append("publish")
+
+        def flush(self, settle_s):
+            events.append(("flush", settle_s))
+
+    args = argparse.Namespace(wait_for_subscribers=None, rate=None, loop=False,
+                              restamp=False, quiet=True)
+    topics = player.bag_topics([bag])
+    assert _play(args, [bag], topics, RecordingSink(), Progress, player, settle_s=0.25) == 0
+    assert events == ["publish"] * 3 + [("flush", 0.25)]

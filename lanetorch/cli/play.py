@@ -107,6 +107,8 @@ def _play(args, paths, topic_types, sink, Progress, player, settle_s: float) -> 
                                 restamp=time.time_ns if args.restamp else None)
         except KeyboardInterrupt:
             interrupted, stats = True, None
+    if not interrupted:
+        sink.flush(settle_s)
     if not args.quiet and stats is not None:
         rate = stats.total / stats.elapsed_s if stats.elapsed_s > 0 else 0.0
         print(f"played {stats.total} messages on {names} in {stats.elapsed_s:.1f} s "

@@ -26,6 +26,8 @@ from lanetorch.io.rosbag import _typestore as _bag_typestore
 DEFAULT_GAP_S = 0.1  # between the last message of a bag and the first of the next one
 # After the publishers see their subscribers, the subscribers may not have seen the
 # publishers yet (DDS discovery runs both ways); a best-effort reader drops what comes first.
+# At the end, DDS sends the last messages after publish() returns: the player waits as long
+# again before its node goes (Ros2Sink.flush).
 ROS2_SETTLE_S = 1.0
 
 
@@ -215,6 +217,18 @@ class Ros2Sink:
     def publish(self, msg: BagMessage) -> None:
         self.publishers[msg.topic].publish(ros2_cdr(msg))  # rclpy publishes bytes as they are
 
+    def flush(self, settle_s: float) -> None:
+        """Let the last messages reach the subscribers before the node goes: DDS sends
+        them after ``publish`` returns, and a participant destroyed at once takes the
+        last one or two with it (seen: the 45th of 45 frames never arrived, and a
+        best-effort reader cannot report the loss of a last message). Reliable readers
+        are waited for until they acknowledge; best-effort ones get ``settle_s``."""
+        from rclpy.duration import Duration
+
+        for pub in self.publishers.values():
+            pub.wait_for_all_acked(Duration(seconds=settle_s))
+        time.sleep(settle_s)
+
 
 class Ros1Sink:
     """Publishes to ROS 1 through rospy (the message rebuilt as a rospy message)."""
@@ -231,6 +245,9 @@ class Ros1Sink:
 
     def subscribed(self) -> bool:
         return all(p.get_num_connections() > 0 for p in self.publishers.values())
+
+    def flush(self, settle_s: float) -> None:
+        """Nothing to wait for here (rospy is shut down after the last message)."""
 
     def publish(self, msg: BagMessage) -> None:
         src = msg.decoded()
