@@ -1,0 +1,81 @@
+"""The shipped presets on the real frames in ../shared/data, scored as a user would score
+them (``lanetorch detect`` then ``lanetorch eval``): a change that loses real roads fails
+here, whatever it does on synthetic frames.
+
+The floors are issue 12's targets where the preset meets them (``highway`` on KITTI road)
+and a little under today's figure where it does not yet (CULane), so that a regression
+shows; the figures themselves come from ``benchmarks/bench_eval.py``
+(docs/evaluation.md).
+"""
+
+from __future__ import annotations
+
+import json
+
+from conftest import shared_path
+
+from lanetorch.cli import main
+
+
+def _detect_and_eval(tmp_path, preset: str, images, labels, fmt: str) -> dict:
+    out = tmp_path / preset
+    assert main(["detect", "--preset", preset, "--out", str(out), str(images)]) == 0
+    assert main(["eval", "--pred", str(out / "lanes.jsonl"), "--labels", str(labels),
+                 "--format", fmt, "--only-predicted", "--out", str(out / "eval")]) == 0
+    return json.loads((out / "eval" / "eval_summary.json").read_text())
+
+
+def test_highway_fitted_on_synthetic_frames_finds_the_ego_lane_on_kitti(tmp_path):
+    """Issue 12's target for the synthetic-only preset: ego-lane area pixel F >= 0.80 with
+    lanes in >= 90 % of the 48 KITTI road frames (0.864, 47 of 48 today)."""
+    root = shared_path("kitti_road")
+    s = _detect_and_eval(tmp_path, "highway", root / "training" / "image_2", root,
+                         "kitti-road")["kitti_road"]
+    assert s["frames"] == 48
+    assert s["frames_with_lanes"] >= 0.9 * 48, s
+    assert s["image"]["f"] >= 0.80, s["image"]
+
+
+def test_kitti_fitted_on_kitti_keeps_its_in_sample_score(tmp_path):
+    """The ``kitti`` preset was fitted on these 48 frames: F 0.884 and lanes in all of
+    them today; below 0.87 its fit or the head has regressed."""
+    root = shared_path("kitti_road")
+    s = _detect_and_eval(tmp_path, "kitti", root / "training" / "image_2", root,
+                         "kitti-road")["kitti_road"]
+    assert s["frames_with_lanes"] == 48, s
+    assert s["image"]["f"] >= 0.87, s["image"]
+
+
+def test_culane_preset_on_the_frames_it_was_not_fitted_on(tmp_path):
+    """``culane`` was fitted on frames 0-29 of the shared drive; on 30-59 it scores CULane
+    ego F1 0.691 today (the target, 0.75, is not met: docs/evaluation.md). The floor 0.65
+    catches a regression."""
+    root = shared_path("culane", "06030819_0755")
+    held = tmp_path / "held"
+    held.mkdir()
+    frames = sorted(root.glob("*.jpg"))
+    assert len(frames) == 60
+    for image in frames[30:]:
+        label = image.with_name(image.stem + ".lines.txt")
+        (held / image.name).symlink_to(image)
+        (held / label.name).symlink_to(label)
+    s = _detect_and_eval(tmp_path, "culane", held, held, "culane")
+    assert s["frames_with_lanes_predicted"] >= 26, s
+    assert s["culane"]["ego"]["f1"] >= 0.65, s["culane"]["ego"]
+
+
+def test_highway_finds_lanes_in_the_assignments_bag_frames(tmp_path):
+    """The 24 frames of bags 0011 and 0056 (the KITTI car): lanes that pass the checks in
+    all 24 today (by eye, on the ego lane in 22: docs/evaluation.md)."""
+    root = shared_path("mp1", "bag_frames")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for image in sorted(root.glob("0011_*.png")) + sorted(root.glob("0056_*.png")):
+        (frames / image.name).symlink_to(image)
+    assert len(list(frames.iterdir())) == 24
+    out = tmp_path / "out"
+    assert main(["detect", "--preset", "highway", "--out", str(out), str(frames)]) == 0
+    records = [json.loads(line) for line in (out / "lanes.jsonl").read_text().splitlines()]
+    assert len(records) == 24
+    assert sum(r["detected"] for r in records) >= 22, \
+        [r["source"] for r in records if not r["detected"]]
