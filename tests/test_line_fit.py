@@ -206,3 +206,25 @@ def test_a_pair_of_lines_beside_the_vehicle_is_not_its_lane():
     assert sanity_check(pair(120, 290), params, BEV, MPP) == ""
     assert sanity_check(pair(210, 380), params, BEV, MPP) == "both lanes right of the vehicle"
     assert sanity_check(pair(20, 190), params, BEV, MPP) == "both lanes left of the vehicle"
+
+
+def test_the_record_says_where_each_lane_was_seen():
+    """A lane whose paint lies only in the far half of the view is extrapolated near the
+    car: its record's ``seen_m`` says so; a lane held from earlier frames has none."""
+    ckpt = load_preset("gem")
+    w, h = ckpt.bev_size
+    mpp = ckpt.metres_per_pixel
+    z_near = ckpt.camera["z_near_m"]
+    tracker = LaneTracker(ckpt.line_fit, ckpt.bev_size, mpp, ckpt.camera["height_m"], z_near)
+    frame = draw([[0, 0, 130.0], [0, 0, 250.0]], size=(w, h))   # 3.6 m apart
+    frame[h // 2:, 200:] = 0                       # the right lane's near half is not seen
+    result = tracker.update(frame)
+    assert result.status == "fitted"
+    record = frame_record(result, ckpt)
+    far_m = z_near + h * mpp[1]
+    left, right = record["left"]["seen_m"], record["right"]["seen_m"]
+    assert left == pytest.approx([z_near, far_m], abs=2 * mpp[1])
+    assert right[0] == pytest.approx(z_near + 0.5 * h * mpp[1], abs=0.3)
+    assert right[1] == pytest.approx(far_m, abs=2 * mpp[1])
+    held = frame_record(tracker.update(np.zeros_like(frame)), ckpt)
+    assert held["status"] == "held" and held["left"]["seen_m"] is None

@@ -36,3 +36,23 @@ def offset_m(left: np.ndarray, right: np.ndarray, bev_size: tuple[int, int], mx:
     w, h = bev_size
     centre = 0.5 * (np.polyval(left, h) + np.polyval(right, h))
     return float((w / 2.0 - centre) * mx)
+
+
+def seen_range_m(ys_px: np.ndarray, bev_height_px: int, metres_per_row: float,
+                 z_near_m: float = 0.0) -> tuple[float, float] | None:
+    """(nearest, farthest) distance ahead (m) of the bird's-eye rows ``ys_px`` a lane's
+    pixels lie on: where it was seen, beyond which its curve is extrapolated. Distances
+    are from the camera when ``z_near_m`` (the view's bottom row's distance) is known,
+    else from the view's bottom edge; None without pixels.
+
+    Example:
+        >>> seen_range_m(np.array([100, 250, 399]), 400, 0.1, z_near_m=6.0)
+        (6.05, 35.95)
+    """
+    if len(ys_px) == 0:
+        return None
+    ys = np.asarray(ys_px, dtype=np.float64)
+    # a pixel row's centre: the bottom row (h - 1) lies half a row beyond the near edge
+    near = z_near_m + (bev_height_px - ys.max() - 0.5) * metres_per_row
+    far = z_near_m + (bev_height_px - ys.min() - 0.5) * metres_per_row
+    return round(float(near), 2), round(float(far), 2)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from lanetorch.checkpoint import Checkpoint
+from lanetorch.lanes import measure
 from lanetorch.lanes.tracker import TrackResult
 
 ROW_STEP_PX = 10
@@ -50,14 +51,24 @@ def frame_record(result: TrackResult, ckpt: Checkpoint) -> dict:
 
     ``curvature_m`` is ``null`` for a straight road (infinite radius).
     """
-    def lane(coeffs):
+    hb = ckpt.bev_size[1]
+    z_near = float((ckpt.camera or {}).get("z_near_m") or 0.0)
+
+    def lane(coeffs, seen):
         if coeffs is None:
             return None
+        # where this frame's pixels of the lane lie (null when none carried it: held from
+        # earlier frames, or put at the lane width); beyond them the curve is extrapolated
+        ys = seen.ys if seen is not None and result.status == "fitted" else ()
+        span = measure.seen_range_m(ys, hb, ckpt.metres_per_pixel[1], z_near)
         return {"bev_coeffs": [float(c) for c in coeffs],
-                "points": lane_image_points(coeffs, ckpt)}
+                "points": lane_image_points(coeffs, ckpt),
+                "seen_m": None if span is None else list(span)}
 
+    fit = result.fit
     return {"detected": result.detected, "status": result.status,
-            "left": lane(result.left), "right": lane(result.right),
+            "left": lane(result.left, fit.left if fit is not None else None),
+            "right": lane(result.right, fit.right if fit is not None else None),
             "curvature_m": _finite(result.curvature_m), "offset_m": _finite(result.offset_m),
             "reason": result.reason, "inferred": result.inferred}
 
