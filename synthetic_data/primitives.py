@@ -252,9 +252,11 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
     if not verts and not outlines:
         return (0, 0, 0, 0), []
     scale = float(1 << SUBPIXEL_BITS)
-    # per polygon: points (int, subpixel), colour, material, painter's key and order,
+    # the candidate polygons in three groups, in this order (ties of the painter's key and
+    # order keep it): quads wholly in front of the near plane, quads clipped at it, outlines;
+    # per group the points (int, subpixel), colour, material, painter's key and order,
     # convex or not, lowest row (float)
-    polys, colours, materials, keys, orders, convex, bottoms = [], [], [], [], [], [], []
+    groups = []
     if verts:
         V = np.concatenate(verts)
         P = _to_camera(V.reshape(-1, 3), pose, cam_h, R).reshape(-1, 4, 3)
@@ -263,87 +265,121 @@ def draw(placed: list[Placed], out: np.ndarray, obj: np.ndarray, pose: RoadPose,
         KEY = np.concatenate(key)
         ORD = np.concatenate(order)
         zc = P[..., 2]
-        front = zc.min(axis=1) >= Z_NEAR_M
-        partial = ~front & (zc.max(axis=1) >= Z_NEAR_M)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = (P @ K.T)[..., :2] / P[..., 2:3]
-        uv = np.nan_to_num(uv, nan=-1e6, posinf=1e6, neginf=-1e6).clip(-1e6, 1e6)
-        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        front = _over_vertices(np.minimum, zc) >= Z_NEAR_M
+        partial = ~front & (_over_vertices(np.maximum, zc) >= Z_NEAR_M)
+        uv = _project(P, K)
+        lo, hi = _over_vertices(np.minimum, uv), _over_vertices(np.maximum, uv)
         inside = (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
-        keep = np.flatnonzero(front & inside & ((hi - lo).prod(axis=1) >= MIN_AREA_PX))
+        ext = hi - lo
+        keep = np.flatnonzero(front & inside & (ext[:, 0] * ext[:, 1] >= MIN_AREA_PX))
         if haze is not None:
             hk, dist, fog = haze
             kk = (hk * (1.0 - np.exp(-np.maximum(zc.mean(axis=1), 0.0) / dist)))[:, None]
             C = C + kk * (np.asarray(fog) - C)
         if len(keep):
-            polys.extend(np.rint(uv[keep] * scale).astype(np.int32))
-            colours.extend(C[keep].tolist())
-            materials.extend(M[keep].tolist())
-            keys.extend(KEY[keep].tolist())
-            orders.extend(ORD[keep].tolist())
-            convex.extend([True] * len(keep))
-            bottoms.extend(hi[keep, 1].tolist())
+            groups.append((np.rint(uv[keep] * scale).astype(np.int32), C[keep], M[keep],
+                           KEY[keep], ORD[keep], True, hi[keep, 1]))
+        clipped = []
         for i in np.flatnonzero(partial).tolist():
             pts = _clip_near(P[i], K)
-            if pts is None:
-                continue
-            polys.append(np.rint(np.clip(pts, -1e6, 1e6) * scale).astype(np.int32))
-            colours.append(C[i].tolist())
-            materials.append(int(M[i]))
-            keys.append(float(KEY[i]))
-            orders.append(float(ORD[i]))
-            convex.append(True)
-            bottoms.append(float(pts[:, 1].max()))
-    for v, c, m, kk_, oo in outlines:
+            if pts is not None:
+                clipped.append((np.rint(np.clip(pts, -1e6, 1e6) * scale).astype(np.int32), i,
+                                float(pts[:, 1].max())))
+        if clipped:
+            sel = [i for _, i, _ in clipped]
+            groups.append(([p for p, _, _ in clipped], C[sel], M[sel], KEY[sel], ORD[sel],
+                           True, np.array([b for _, _, b in clipped])))
+    if outlines:
+        # all placements' outlines at once (the same per-point arithmetic)
+        v, c, m, kk_, oo = (np.concatenate(x) for x in zip(*outlines, strict=True))
         n, nv = v.shape[:2]
         P = _to_camera(v.reshape(-1, 3), pose, cam_h, R).reshape(n, nv, 3)
-        ok = P[..., 2].min(axis=1) >= Z_NEAR_M
-        uv = (P @ K.T)[..., :2] / np.maximum(P[..., 2:3], 1e-6)
+        zc = P[..., 2]
+        ok = zc.min(axis=1) >= Z_NEAR_M
+        uv = ((P.reshape(-1, 3) @ K.T).reshape(P.shape)[..., :2]
+              / np.maximum(P[..., 2:3], 1e-6))
         lo, hi = uv.min(axis=1), uv.max(axis=1)
         ok &= (hi[:, 0] >= 0) & (lo[:, 0] <= W) & (hi[:, 1] >= 0) & (lo[:, 1] <= H)
         if haze is not None:
             hk, dist, fog = haze
-            f = (hk * (1.0 - np.exp(-np.maximum(P[..., 2].mean(axis=1), 0.0) / dist)))[:, None]
+            f = (hk * (1.0 - np.exp(-np.maximum(zc.mean(axis=1), 0.0) / dist)))[:, None]
             c = c + f * (np.asarray(fog) - c)
         sel = np.flatnonzero(ok)
         if len(sel):
-            polys.extend(np.rint(uv[sel] * scale).astype(np.int32))
-            colours.extend(c[sel].tolist())
-            materials.extend(m[sel].tolist())
-            keys.extend(kk_[sel].tolist())
-            orders.extend(oo[sel].tolist())
-            convex.extend([False] * len(sel))
-            bottoms.extend(hi[sel, 1].tolist())
-    if not polys:
+            groups.append((np.rint(uv[sel] * scale).astype(np.int32), c[sel], m[sel],
+                           kk_[sel], oo[sel], False, hi[sel, 1]))
+    if not groups:
         return (0, 0, 0, 0), []
-    fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
-    low_row = horizon_row - 1.0
-    textured = [m in TEXTURED for m in materials]
+    polys = [p for g in groups for p in g[0]]
+    colours, materials, keys, orders = (np.concatenate([g[j] for g in groups])
+                                        for j in range(1, 5))
+    convex = np.concatenate([np.full(len(g[1]), g[5]) for g in groups])
+    textured = materials == TEXTURED[0]
+    for t in TEXTURED[1:]:
+        textured |= materials == t
     # the material goes into the object buffer below the horizon, and wherever textured
-    to_obj = [t or b >= low_row for t, b in zip(textured, bottoms, strict=True)]
-    for i in np.lexsort((np.asarray(orders), -np.asarray(keys))).tolist():
+    to_obj = textured | (np.concatenate([g[6] for g in groups]) >= horizon_row - 1.0)
+    fill, fillp, line8 = cv2.fillConvexPoly, cv2.fillPoly, cv2.LINE_8
+    order = np.lexsort((orders, -keys))
+    for i, col, mat, cvx, to in zip(order.tolist(), colours[order].tolist(),
+                                    materials[order].tolist(), convex[order].tolist(),
+                                    to_obj[order].tolist(), strict=True):
         pts = polys[i]
-        if convex[i]:
-            fill(out, pts, colours[i], line8, SUBPIXEL_BITS)
-            if to_obj[i]:
-                fill(obj, pts, materials[i], line8, SUBPIXEL_BITS)
+        if cvx:
+            fill(out, pts, col, line8, SUBPIXEL_BITS)
+            if to:
+                fill(obj, pts, mat, line8, SUBPIXEL_BITS)
         else:
-            fillp(out, [pts], colours[i], line8, SUBPIXEL_BITS)
-            if to_obj[i]:
-                fillp(obj, [pts], materials[i], line8, SUBPIXEL_BITS)
-    tex = [i for i, t in enumerate(textured) if t]
-    if not tex:
+            fillp(out, [pts], col, line8, SUBPIXEL_BITS)
+            if to:
+                fillp(obj, [pts], mat, line8, SUBPIXEL_BITS)
+    if not textured.any():
         return (0, 0, 0, 0), []
     # per textured polygon its pixel box (vertices' pixels, one more on each side: a fill
-    # rounds its subpixel vertices to the nearest pixel)
-    pts = [polys[i] for i in tex]
-    starts = np.cumsum([0] + [len(p) for p in pts[:-1]])
-    pts = np.concatenate(pts)
-    lo = np.minimum.reduceat(pts, starts, axis=0) >> SUBPIXEL_BITS
-    hi = np.maximum.reduceat(pts, starts, axis=0) >> SUBPIXEL_BITS
+    # rounds its subpixel vertices to the nearest pixel), group by group
+    los, his = [], []
+    start = 0
+    for g in groups:
+        t = textured[start:start + len(g[1])]
+        start += len(g[1])
+        if not t.any():
+            continue
+        if isinstance(g[0], np.ndarray):
+            pts = g[0][t]
+            if pts.shape[1] == 4:
+                los.append(_over_vertices(np.minimum, pts))
+                his.append(_over_vertices(np.maximum, pts))
+            else:
+                los.append(pts.min(axis=1))
+                his.append(pts.max(axis=1))
+        else:
+            pts = [p for p, tt in zip(g[0], t.tolist(), strict=True) if tt]
+            los.append(np.array([p.min(axis=0) for p in pts]).reshape(-1, 2))
+            his.append(np.array([p.max(axis=0) for p in pts]).reshape(-1, 2))
+    lo = np.concatenate(los) >> SUBPIXEL_BITS
+    hi = np.concatenate(his) >> SUBPIXEL_BITS
     box = (max(int(lo[:, 1].min()), 0), min(int(hi[:, 1].max()) + 1, H),
            max(int(lo[:, 0].min()), 0), min(int(hi[:, 0].max()) + 1, W))
     return box, _column_groups(lo - 1, hi + 2, box)
+
+
+def _over_vertices(fn, a: np.ndarray) -> np.ndarray:
+    """``fn.reduce(a, axis=1)`` of ``a`` (n, vertices, ...) as elementwise calls, vertex by
+    vertex: numpy's reduction over a short axis costs several times more (the same values
+    for min and max)."""
+    r = fn(a[:, 0], a[:, 1])
+    for j in range(2, a.shape[1]):
+        fn(r, a[:, j], out=r)
+    return r
+
+
+def _project(P: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Pixels (n, 4, 2) of camera-frame points (n, 4, 3), non-finite ones clipped far off
+    the image. One (4n, 3) matrix product: numpy's stacked product calls BLAS once per
+    face (the same values, row by row)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = (P.reshape(-1, 3) @ K.T).reshape(P.shape)[..., :2] / P[..., 2:3]
+    return np.nan_to_num(uv, nan=-1e6, posinf=1e6, neginf=-1e6).clip(-1e6, 1e6)
 
 
 def _column_groups(lo: np.ndarray, hi: np.ndarray,
