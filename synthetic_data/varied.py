@@ -178,7 +178,7 @@ class VariedRenderer(Renderer):
                                        [0.0, 1.0, 0.0]])
         self.object_noise = _object_noise(self.H + self.pad, self.W + self.pad) / 510.0
         self.fine_noise = _fine_noise(self.H + self.pad, self.W + self.pad)
-        light = world.sun.lighting
+        light = self._light = world.sun.lighting
         world.scenery.shapes(light)
         self._mover_shapes = [car_shapes(m.car, light) for m in world.movers]
         self._condition_cars: dict = {}
@@ -187,6 +187,12 @@ class VariedRenderer(Renderer):
         self.coarse_u = np.arange(0, self.W + GEOMETRY_STEP, GEOMETRY_STEP,
                                   dtype=np.float64)[None]
         self._obj = np.zeros((self.H, self.W), dtype=np.uint8)
+        # per-sequence constants of the frame's small steps (the same values each frame)
+        self._fog = {False: torch.tensor(look.haze_rgb), True: torch.tensor(self.fx.snow_sky)}
+        self._fog_f = {k: tuple(float(x) for x in v) for k, v in self._fog.items()}
+        bd = world.scenery.backdrop
+        self._backdrop_tan = np.tan(np.radians(bd.height_deg))
+        self._backdrop_rgb = bd.colour.astype(np.float32)
 
     # ------------------------------------------------------------------ overrides
     def _sky_rows(self, horizon_row: float, spec: FrameSpec) -> torch.Tensor:
@@ -214,9 +220,11 @@ class VariedRenderer(Renderer):
         return haze_k, haze_d
 
     def _fog_colour(self, spec: FrameSpec) -> torch.Tensor:
-        if spec.conditions.get("snow"):
-            return torch.tensor(self.fx.snow_sky)
-        return torch.tensor(self.world.look.haze_rgb)
+        """The fog's colour (3,) (made once: not to be changed in place)."""
+        return self._fog[bool(spec.conditions.get("snow"))]
+
+    def _fog_floats(self, spec: FrameSpec) -> tuple[float, float, float]:
+        return self._fog_f[bool(spec.conditions.get("snow"))]
 
     # ------------------------------------------------------------------ render
     def _render(self, spec: FrameSpec) -> Rendered:
@@ -484,11 +492,11 @@ class VariedRenderer(Renderer):
                 rgb.mul_(torch.sub(1.0, hz)[:, None, None]).add_(hz[:, None, None] * far)
         elif yellow is None:
             # one paint colour: (albedo + white (paint colour - albedo)) * shade + haze
-            far = self._fog_colour(spec) if hz is not None else None
+            far = self._fog_floats(spec) if hz is not None else None
             for ch in range(3):
                 p = torch.lerp(albedo[ch], self._white_end[ch], white, out=planes[ch])
                 if far is not None:
-                    torch.addcmul((hz * float(far[ch]))[:, None], p, shade, out=p)
+                    torch.addcmul((hz * far[ch])[:, None], p, shade, out=p)
                 else:
                     p.mul_(shade)
             _merge_planes(planes, rgb)
@@ -497,11 +505,11 @@ class VariedRenderer(Renderer):
             kk = torch.sub(shade, wt)
             yt = yellow.mul_(shade)
             kk.sub_(yt)
-            far = self._fog_colour(spec) if hz is not None else None
+            far = self._fog_floats(spec) if hz is not None else None
             for ch in range(3):
                 p = planes[ch]
                 if far is not None:
-                    torch.addcmul((hz * float(far[ch]))[:, None], albedo[ch], kk, out=p)
+                    torch.addcmul((hz * far[ch])[:, None], albedo[ch], kk, out=p)
                 else:
                     torch.mul(albedo[ch], kk, out=p)
                 p.add_(wt, alpha=cw[ch])
@@ -542,7 +550,7 @@ class VariedRenderer(Renderer):
         az = self.azimuth - spec.pose.heading_rad + spec.pose.s_m / 3000.0
         n = len(bd.height_deg)
         idx = np.mod(np.rint(az * bd.turns * 8), n).astype(np.int64)
-        top = hor - c.fy * np.tan(np.radians(bd.height_deg[idx]))
+        top = hor - c.fy * self._backdrop_tan[idx]
         r_a = int(np.clip(np.floor(top.min()), 0, self.H))
         r_b = int(np.clip(np.ceil(hor.max()) + 1, 0, self.H))
         if r_b <= r_a:
@@ -550,7 +558,7 @@ class VariedRenderer(Renderer):
         rows = np.arange(r_a, r_b, dtype=np.float32)[:, None]
         cov = np.clip(rows - (top.astype(np.float32) - np.float32(0.5)), 0.0, 1.0)
         cov *= np.clip((hor.astype(np.float32) + np.float32(0.5)) - rows, 0.0, 1.0)
-        colour = torch.from_numpy(bd.colour[idx].astype(np.float32))[None]
+        colour = torch.from_numpy(self._backdrop_rgb[idx])[None]
         if spec.conditions.get("snow"):
             colour = colour.lerp(self._fog_colour(spec), 0.55 * min(spec.conditions["snow"], 1))
         # band += cov (colour - band), in OpenCV (no broadcasting: a third of the cost)
@@ -563,7 +571,7 @@ class VariedRenderer(Renderer):
                  obj: np.ndarray) -> None:
         """Scenery, traffic and the ``vehicles`` condition's cars; wires; object texture."""
         world, pose = self.world, spec.pose
-        light = world.sun.lighting
+        light = self._light
         placed = world.scenery.placed(pose.s_m, light)
         for k, (rel, d, car) in enumerate(movers_at(list(world.movers), spec.time_s,
                                                     self.ego_speed_mps)):
@@ -590,9 +598,12 @@ class VariedRenderer(Renderer):
         if len(wires):
             # all wires at once; a wire with a point nearer than 1 m is left out
             x, z = road_to_ground(wires[..., 0], wires[..., 1], pose)
-            P = np.stack([x, self.scn.camera.height_m - wires[..., 2], z], axis=-1) @ R.T
+            # (one (7 n, 3) product each: numpy's stacked product calls BLAS once per wire;
+            # the same values)
+            P = np.stack([x, self.scn.camera.height_m - wires[..., 2], z], axis=-1)
+            P = (P.reshape(-1, 3) @ R.T).reshape(P.shape)
             near = np.where(keep, P[..., 2], np.inf).min(axis=1) < 1.0
-            q = P @ self.K.T
+            q = (P.reshape(-1, 3) @ self.K.T).reshape(P.shape)
             with np.errstate(divide="ignore", invalid="ignore"):    # (points left out)
                 uv = np.rint(q[..., :2] / q[..., 2:3] * 16).astype(np.int32)
             lines = [u[k] for u, k, n in zip(uv, keep, near, strict=True) if not n]
@@ -627,7 +638,7 @@ class VariedRenderer(Renderer):
         k, dist = self._haze_params(spec)
         if k <= 0:
             return None
-        return k, dist, tuple(float(v) for v in self._fog_colour(spec))
+        return k, dist, self._fog_floats(spec)
 
 
 # material code -> texture amplitude in 1/510 steps (cv2.LUT works on uint8)
