@@ -286,13 +286,14 @@ class VariedRenderer(Renderer):
         c, look = scn.camera, world.look
         pose, layout = spec.pose, spec.layout
         W = self.W
-        v = self.v[r0:]
         Hf = Hig.astype(np.float64)
         w_raw_band = None
         if r1 > r0:      # the horizon's band (anti-aliased below), every pixel
-            vb = v[: r1 - r0]
-            w_raw_band = (vb * float(Hf[2, 1]) + float(Hf[2, 2]))[:, None] \
-                + (self.u * float(Hf[2, 0]))[None]
+            # (a few rows: numpy, float32 as torch's ops on them, at a fraction of the
+            # per-call cost)
+            vb = self.v.numpy()[r0:r1]
+            w_raw_band = (vb * np.float32(Hf[2, 1]) + np.float32(Hf[2, 2]))[:, None] \
+                + (self.u.numpy() * np.float32(Hf[2, 0]))[None]
         # the road coordinates of every GEOMETRY_STEP-th column, interpolated: along a row
         # they are smooth (every 16th column: d under 2.5 mm off within 60 m, 2 cm at 150 m
         # where a pixel is 20 cm wide), and the interpolation costs a fraction of the
@@ -493,10 +494,12 @@ class VariedRenderer(Renderer):
         elif yellow is None:
             # one paint colour: (albedo + white (paint colour - albedo)) * shade + haze
             far = self._fog_floats(spec) if hz is not None else None
+            hz_np = None if hz is None else hz.numpy()    # (h,): numpy's per-call cost
             for ch in range(3):
                 p = torch.lerp(albedo[ch], self._white_end[ch], white, out=planes[ch])
                 if far is not None:
-                    torch.addcmul((hz * far[ch])[:, None], p, shade, out=p)
+                    hzf = torch.from_numpy(hz_np * np.float32(far[ch]))[:, None]
+                    torch.addcmul(hzf, p, shade, out=p)
                 else:
                     p.mul_(shade)
             _merge_planes(planes, rgb)
@@ -506,10 +509,12 @@ class VariedRenderer(Renderer):
             yt = yellow.mul_(shade)
             kk.sub_(yt)
             far = self._fog_floats(spec) if hz is not None else None
+            hz_np = None if hz is None else hz.numpy()    # (h,): numpy's per-call cost
             for ch in range(3):
                 p = planes[ch]
                 if far is not None:
-                    torch.addcmul((hz * far[ch])[:, None], albedo[ch], kk, out=p)
+                    hzf = torch.from_numpy(hz_np * np.float32(far[ch]))[:, None]
+                    torch.addcmul(hzf, albedo[ch], kk, out=p)
                 else:
                     torch.mul(albedo[ch], kk, out=p)
                 p.add_(wt, alpha=cw[ch])
@@ -520,11 +525,17 @@ class VariedRenderer(Renderer):
         gcov = None
         if w_raw_band is not None:
             grad = abs(float(Hf[2, 0])) + abs(float(Hf[2, 1]))
-            gcov = w_raw_band.mul_(1.0 / grad).add_(0.5).clamp_(0.0, 1.0)
-            band = rgb[: gcov.shape[0]]
-            sky_b = sky_rows[r0:r0 + gcov.shape[0]][:, None, :]
-            band.sub_(sky_b).mul_(gcov[..., None]).add_(sky_b)
-            mask[r0:r0 + gcov.shape[0]].masked_fill_(gcov < 0.5, 0)
+            gcov = w_raw_band
+            gcov *= np.float32(1.0 / grad)
+            gcov += np.float32(0.5)
+            np.clip(gcov, 0.0, 1.0, out=gcov)
+            nb = gcov.shape[0]
+            band = rgb.numpy()[:nb]
+            sky_b = sky_rows.numpy()[r0:r0 + nb][:, None, :]
+            band -= sky_b
+            band *= gcov[..., None]
+            band += sky_b
+            mask.numpy()[r0:r0 + nb][gcov < 0.5] = 0
         # -- the ego lane's and the road's areas (on the road plane), made on demand
         left = [b for b in layout.boundaries if b.role == "ego_left"]
         right = [b for b in layout.boundaries if b.role == "ego_right"]
@@ -665,7 +676,7 @@ class _LateralArea:
         out = np.zeros(self.shape, dtype=bool)
         out[self.r0:] = inside
         if self.gcov is not None:
-            out[self.r0:self.r0 + self.gcov.shape[0]] &= (self.gcov >= 0.5).numpy()
+            out[self.r0:self.r0 + self.gcov.shape[0]] &= self.gcov >= 0.5
         if self.occluded is not None:
             out &= ~self.occluded
         return out if dtype is None else out.astype(dtype)
