@@ -10,9 +10,6 @@ where the road surface ends, while its step stands at least a pixel high.
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass
-
 import numpy as np
 
 from lanetorch.checkpoint import from_camera
@@ -20,7 +17,7 @@ from lanetorch.geometry.camera import default_dst_points
 from synthetic_data.conditions import Effects
 from synthetic_data.renderer import FrameSpec, Rendered
 from synthetic_data.road import Kerb, Marking, road_normal, road_to_ground
-from synthetic_data.scenarios import BevConfig, Scenario
+from synthetic_data.scenarios import Scenario
 
 STRAIGHT_RADIUS_M = 1e5      # the radius written for a straight road
 START_NS = 1_700_000_000_000_000_000   # first stamp (same default as the bag writer)
@@ -38,25 +35,18 @@ def bev_geometry(scn: Scenario, ground_to_image: np.ndarray) -> tuple[np.ndarray
     :func:`lanetorch.checkpoint.from_camera` for the frame's camera, from the frame's own
     ground-to-image homography (the renderer made it with the same camera model): the same
     matrices to rounding (tested), at a tenth of the cost of building a checkpoint."""
-    bev_to_ground, dst, dst_h = _bev_constants(scn.bev)
-    bev_to_image = ground_to_image @ bev_to_ground
-    image_to_bev = np.linalg.inv(bev_to_image)
-    image_to_bev /= image_to_bev[2, 2]
-    # (the inverse of image_to_bev up to its scale, which the division cancels)
-    p = dst_h @ bev_to_image.T
-    return image_to_bev, p[:, :2] / p[:, 2:3], dst.copy()
-
-
-@functools.lru_cache(maxsize=8)
-def _bev_constants(bev: BevConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The bird's-eye view's metric map to the ground, its ``dst_points`` and those points
-    homogeneous (the same for every frame: built once)."""
+    bev = scn.bev
     w, h = bev.bev_size
     mx, my = bev.metres_per_pixel
     bev_to_ground = np.array([[mx, 0.0, -mx * w / 2.0], [0.0, -my, bev.z_near_m + my * h],
                               [0.0, 0.0, 1.0]])
+    bev_to_image = ground_to_image @ bev_to_ground
+    image_to_bev = np.linalg.inv(bev_to_image)
+    image_to_bev /= image_to_bev[2, 2]
     dst = default_dst_points(bev.bev_size)
-    return bev_to_ground, dst, np.c_[dst, np.ones(len(dst))]
+    # (the inverse of image_to_bev up to its scale, which the division cancels)
+    p = np.c_[dst, np.ones(len(dst))] @ bev_to_image.T
+    return image_to_bev, p[:, :2] / p[:, 2:3], dst
 
 
 def _samples(length_m: float, coarse: bool) -> np.ndarray:
@@ -155,9 +145,10 @@ def _polylines_batch(scn: Scenario, spec: FrameSpec, bounds, r: Rendered,
     if not n_b:
         return []
     z_far = road.label_z_max_m or 1.5 * bev.z_far_m
-    s = _coarse_samples(z_far * 1.5 + 10.0)
-    lines = _Lines.of(bounds)
-    x, z = _lines_to_ground(s, lines.offset_m, spec.pose)
+    s = _samples(z_far * 1.5 + 10.0, True)
+    offs = np.array([b.offset_m for b in bounds])
+    S = np.broadcast_to(s, (n_b, len(s)))
+    x, z = road_to_ground(S, np.broadcast_to(offs[:, None], S.shape), spec.pose)
     # X = a Z^2 + b Z + c over the view's range, in t = Z / scale for a well-posed system
     fit = (z >= bev.z_near_m) & (z <= bev.z_far_m)
     scale = bev.z_far_m
@@ -181,25 +172,23 @@ def _polylines_batch(scn: Scenario, spec: FrameSpec, bounds, r: Rendered,
     bottom = H - 1 - c.hood_rows_px
     ok &= (px >= 0.5) & (px <= W - 1.5) & (py >= 0) & (py <= bottom)
     zz = np.maximum(z, 1e-6)
-    # (the lines of a kind at once: the same arithmetic per line as one line at a time)
-    k = lines.kerbs
-    if len(k):
-        ok[k] &= (lines.height_m * c.fy)[:, None] / zz[k] >= 1.0
-        nx, nz = road_normal(s, spec.pose)
-        facing = lines.side[:, None] * (x[k] * nx + z[k] * nz)
-        ok[k] &= facing * lines.height_m[:, None] / c.height_m >= 0.6 * z[k] / c.fx
-    k = lines.paints
-    if len(k):
-        ok[k] &= (lines.width_m * c.fx)[:, None] / zz[k] >= 1.5
-    k = lines.dashed
-    if len(k):
-        phase = np.mod((spec.pose.s_m + s) - lines.phase_m[:, None], lines.period_m[:, None])
-        margin = 1.5 * z[k] ** 2 / (c.fy * c.height_m) + 0.05
-        ok[k] &= (phase > margin) & (phase < lines.dash_m[:, None] - margin)
+    for j, m in enumerate(bounds):
+        if isinstance(m, Kerb):
+            ok[j] &= m.height_m * c.fy / zz[j] >= 1.0
+            nx, nz = road_normal(s, spec.pose)
+            facing = m.side * (x[j] * nx + z[j] * nz)
+            ok[j] &= facing * m.height_m / c.height_m >= 0.6 * z[j] / c.fx
+        else:
+            ok[j] &= m.width_m * c.fx / zz[j] >= 1.5
+            if m.dashed:
+                period = m.dash_m + m.gap_m
+                phase = np.mod(spec.pose.s_m + s - m.phase_m, period)
+                margin = 1.5 * z[j] ** 2 / (c.fy * c.height_m) + 0.05
+                ok[j] &= (phase > margin) & (phase < m.dash_m - margin)
     ix = np.clip(np.rint(np.nan_to_num(px)), 0, W - 1).astype(np.int64)
     iy = np.clip(np.rint(np.nan_to_num(py)), 0, H - 1).astype(np.int64)
     ok &= ~r.occluded[iy, ix]
-    paint = lines.paint
+    paint = np.array([not isinstance(m, Kerb) for m in bounds])
     alpha_ok = None
     if r.paint_alpha is not None:
         alpha_ok = r.paint_alpha[iy, ix] >= effects.paint_visible_alpha + 0.1
@@ -207,74 +196,6 @@ def _polylines_batch(scn: Scenario, spec: FrameSpec, bounds, r: Rendered,
     pts = _crossings_batch(ok, px, py, bottom, road.label_row_step_px, W, r,
                            effects.paint_visible_alpha + 0.1, paint)
     return list(zip(pts, coeffs, strict=True))
-
-
-@functools.lru_cache(maxsize=8)
-def _coarse_samples(length_m: float) -> np.ndarray:
-    """:func:`_samples` of the varied world (the same for every frame: built once)."""
-    s = _samples(length_m, True)
-    s.flags.writeable = False
-    return s
-
-
-@dataclass(frozen=True)
-class _Lines:
-    """A layout's borders as arrays, built once per layout: every offset; the kerbs' rows
-    with their heights and sides; the painted lines' rows with their widths; the dashed
-    ones' rows with their dash pattern; which rows are paint."""
-    offset_m: np.ndarray
-    paint: np.ndarray
-    kerbs: np.ndarray
-    height_m: np.ndarray
-    side: np.ndarray
-    paints: np.ndarray
-    width_m: np.ndarray
-    dashed: np.ndarray
-    period_m: np.ndarray
-    phase_m: np.ndarray
-    dash_m: np.ndarray
-
-    @staticmethod
-    @functools.lru_cache(maxsize=32)
-    def of(bounds: tuple) -> _Lines:
-        kerbs = [m for m in bounds if isinstance(m, Kerb)]
-        paints = [m for m in bounds if not isinstance(m, Kerb)]
-        dashed = [m for m in paints if m.dashed]
-        rows = {id(m): j for j, m in enumerate(bounds)}
-        return _Lines(
-            offset_m=np.array([m.offset_m for m in bounds]),
-            paint=np.array([not isinstance(m, Kerb) for m in bounds]),
-            kerbs=np.array([rows[id(m)] for m in kerbs], dtype=np.int64),
-            height_m=np.array([m.height_m for m in kerbs]),
-            side=np.array([m.side for m in kerbs]),
-            paints=np.array([rows[id(m)] for m in paints], dtype=np.int64),
-            width_m=np.array([m.width_m for m in paints]),
-            dashed=np.array([rows[id(m)] for m in dashed], dtype=np.int64),
-            period_m=np.array([m.dash_m + m.gap_m for m in dashed]),
-            phase_m=np.array([m.phase_m for m in dashed]),
-            dash_m=np.array([m.dash_m for m in dashed]))
-
-
-def _lines_to_ground(s: np.ndarray, offset_m: np.ndarray,
-                     pose) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`~synthetic_data.road.road_to_ground` of every line (``offset_m`` (lines,)) at
-    arc lengths ``s`` (n,): (lines, n) each, the same arithmetic, with the terms of ``s``
-    computed once for all the lines."""
-    tx, tz = pose.tangent
-    nx, nz = pose.normal
-    ox, oz = pose.origin
-    k = pose.curvature_inv_m
-    if k == 0.0:
-        a, b = s, np.zeros_like(s)
-        c, sn = np.ones_like(s), np.zeros_like(s)
-    else:
-        phi = k * s
-        a, b = np.sin(phi) / k, (1.0 - np.cos(phi)) / k
-        c, sn = np.cos(phi), np.sin(phi)
-    d = offset_m[:, None]
-    x = ox + a * tx + b * nx + d * (c * nx - sn * tx)
-    z = oz + a * tz + b * nz + d * (c * nz - sn * tz)
-    return x, z
 
 
 def _crossings_batch(ok, px, py, bottom, step, W, r: Rendered, alpha_min: float,
