@@ -79,3 +79,32 @@ def test_highway_finds_lanes_in_the_assignments_bag_frames(tmp_path):
     assert len(records) == 24
     assert sum(r["detected"] for r in records) >= 22, \
         [r["source"] for r in records if not r["detected"]]
+
+
+def test_a_new_camera_fitted_on_three_tusimple_frames_holds_on_the_other_three(tmp_path):
+    """The new-camera recipe (``fit --init highway`` on 3 labelled frames, the bands by the
+    lanes the head finds) scored on the 3 frames it did not see, both ways round: ego
+    accuracy 0.868 and 0.847 today (the target, 0.90, is not met: docs/evaluation.md);
+    below 0.82 the recipe has regressed. ~30 s."""
+    root = shared_path("tusimple_lanenet")
+    images = sorted((root / "image").glob("*.png"))
+    assert len(images) == 6
+    for skip, held in ((0, images[3:]), (3, images[:3])):
+        ckpt = tmp_path / f"fit_{skip}.json"
+        assert main(["fit", "--data", str(root), "--format", "tusimple-masks", "--skip",
+                     str(skip), "--frames", "3", "--init", "highway", "--bands",
+                     "gradient,marking,edge,marking_s", "--threshold-fit", "detection",
+                     "--out", str(ckpt)]) == 0
+        folder = tmp_path / f"held_{skip}"
+        folder.mkdir()
+        for image in held:
+            (folder / image.name).symlink_to(image)
+        out = tmp_path / f"det_{skip}"
+        assert main(["detect", "--checkpoint", str(ckpt), "--out", str(out),
+                     str(folder)]) == 0
+        assert main(["eval", "--pred", str(out / "lanes.jsonl"), "--labels", str(root),
+                     "--format", "tusimple-masks", "--only-predicted", "--out",
+                     str(out / "eval")]) == 0
+        s = json.loads((out / "eval" / "eval_summary.json").read_text())
+        assert s["frames_with_lanes_predicted"] == 3, (skip, s)
+        assert s["tusimple"]["ego"]["accuracy"] >= 0.82, (skip, s["tusimple"]["ego"])
