@@ -85,7 +85,7 @@ def test_a_new_camera_fitted_on_three_tusimple_frames_holds_on_the_other_three(t
     """The new-camera recipe (``fit --init highway`` on 3 labelled frames, the bands by the
     lanes the head finds) scored on the 3 frames it did not see, both ways round: ego
     accuracy 0.868 and 0.847 today (the target, 0.90, is not met: docs/evaluation.md);
-    below 0.82 the recipe has regressed. ~30 s."""
+    below 0.82 the recipe has regressed. ~20 s."""
     root = shared_path("tusimple_lanenet")
     images = sorted((root / "image").glob("*.png"))
     assert len(images) == 6
