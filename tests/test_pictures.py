@@ -11,6 +11,7 @@ from lanetorch.checkpoint import LineFitParams, load_preset
 from lanetorch.lanes.tracker import LaneTracker
 from lanetorch.output.annotate import (
     INFERRED_BGR,
+    LEFT_BGR,
     LEGEND,
     RIGHT_BGR,
     annotate_frame,
@@ -74,9 +75,42 @@ def test_a_lane_put_at_the_lane_width_is_drawn_grey_and_said():
     seen = annotate_frame(frame, result, ckpt, alpha=1.0)
     assert np.all(seen == INFERRED_BGR, axis=2).sum() > 100
     assert not np.all(seen == RIGHT_BGR, axis=2).any()
-    # the text box has a third line (curvature, offset, the inferred lane)
+    # the text box has a third line (curvature, offset, the inferred lane); without the
+    # flag the line is still grey (no pixel of this frame carried it), but not said
     result.inferred = None
     plain = annotate_frame(frame, result, ckpt, alpha=1.0)
-    assert np.all(plain == RIGHT_BGR, axis=2).sum() > 100
+    assert np.all(plain == INFERRED_BGR, axis=2).sum() > 100
+    assert not np.all(plain == RIGHT_BGR, axis=2).any()
     box_rows = lambda img: int((img[:, :40] < 60).all(axis=(1, 2)).sum())  # noqa: E731
     assert box_rows(seen) > box_rows(plain)
+
+
+def test_a_line_is_grey_beyond_where_this_frame_saw_it():
+    """Paint of the right lane in the far half of the view only: its line is red there and
+    grey near the car, where the curve is extrapolated; the left line, seen all along,
+    has no grey."""
+    ckpt = load_preset("highway")
+    wb, hb = ckpt.bev_size
+    mx = ckpt.metres_per_pixel[0]
+    binary = np.zeros((hb, wb), np.uint8)
+    for x_m in (-1.65, 1.65):
+        x = int(round(wb / 2 + x_m / mx))
+        cv2.line(binary, (x, 0), (x, hb - 1 if x_m < 0 else hb // 2), 1, 4)
+    result = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel,
+                         ckpt.camera["height_m"]).update(binary)
+    assert result.status == "fitted" and result.inferred is None
+    w, h = ckpt.image_size
+    picture = annotate_frame(np.full((h, w, 3), 90, np.uint8), result, ckpt, alpha=1.0)
+    red = np.all(picture == RIGHT_BGR, axis=2)
+    grey = np.all(picture == INFERRED_BGR, axis=2)
+    blue = np.all(picture == LEFT_BGR, axis=2)
+    assert red.sum() > 50 and grey.sum() > 50 and blue.sum() > 50
+    # the bird's-eye view's middle row, in the image: red above it, grey below
+    bev_to_image = ckpt.bev_to_image
+    p = bev_to_image @ np.array([wb / 2, hb / 2, 1.0])
+    middle_row = p[1] / p[2]
+    red_rows, grey_rows = np.nonzero(red)[0], np.nonzero(grey)[0]
+    assert red_rows.max() <= middle_row + 2 < grey_rows.min() + 4
+    assert grey_rows.min() >= middle_row - 2
+    # the left line is blue all along: no grey on its side of the image
+    assert not grey[:, : w // 2 - 50].any()

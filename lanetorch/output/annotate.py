@@ -18,9 +18,23 @@ FAIL_BGR = (0, 0, 255)
 INFERRED_BGR = (170, 170, 170)
 
 
-def _curve(coeffs: np.ndarray, hb: int) -> np.ndarray:
-    ys = np.linspace(0, hb - 1, max(hb // 4, 2))
+def _curve(coeffs: np.ndarray, hb: int, rows: tuple[float, float] | None = None
+           ) -> np.ndarray:
+    """(N, 2) bird's-eye points of the curve over the whole view, or over ``rows``."""
+    y0, y1 = rows if rows is not None else (0.0, hb - 1.0)
+    ys = np.linspace(y0, y1, max(int((y1 - y0 + 1.0) // 4), 2))
     return np.column_stack([np.polyval(coeffs, ys), ys])
+
+
+def seen_rows(result: TrackResult) -> tuple[tuple[float, float] | None, ...] | None:
+    """Per lane (left, right) the bird's-eye rows ``(first, last)`` this frame's pixels of
+    it cover, or None where none did (put at the lane width); None for the whole result
+    when its lanes are not this frame's fit (``held``: the average of earlier fits)."""
+    if result.status != "fitted" or result.fit is None:
+        return None
+    return tuple(None if line is None or line.n_pixels == 0 else
+                 (float(line.ys.min()), float(line.ys.max()))
+                 for line in (result.fit.left, result.fit.right))
 
 
 def _text(img: np.ndarray, lines: list[str], color=(255, 255, 255)) -> None:
@@ -43,22 +57,38 @@ _SUBPIXEL_BITS = 2  # polygon vertices at 1/4 px
 
 
 def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint,
-                  inferred: str | None = None
+                  inferred: str | None = None,
+                  seen: tuple[tuple[float, float] | None, ...] | None = None
                   ) -> list[tuple[np.ndarray, tuple[int, int, int]]] | None:
     """The lane area and the two lane lines as (image polygon (N, 2), BGR colour), in
     drawing order; the lines are bands ``max(2, Wb // 80)`` bird's-eye pixels wide, so
-    they thin with distance as painted lines do; the ``inferred`` side (``"left"`` /
-    ``"right"``: not seen, put at the lane width) is grey. None if the region is not all
-    in front of the camera. Bird's-eye x is clipped to the bird's-eye image, as a warp
-    would."""
+    they thin with distance as painted lines do. A line is grey where it was not seen:
+    the ``inferred`` side (``"left"`` / ``"right"``: put at the lane width) all along,
+    and with ``seen`` (:func:`seen_rows`) each line outside the rows its pixels cover,
+    where the curve is extrapolated. None if the region is not all in front of the
+    camera. Bird's-eye x is clipped to the bird's-eye image, as a warp would."""
     wb, hb = ckpt.bev_size
     lc, rc = _curve(left, hb), _curve(right, hb)
     half = np.array([max(2, wb // 80) / 2.0, 0.0])
-    shapes = [(np.vstack([lc, rc[::-1]]), LANE_FILL_BGR),
-              (np.vstack([lc - half, (lc + half)[::-1]]),
-               INFERRED_BGR if inferred == "left" else LEFT_BGR),
-              (np.vstack([rc - half, (rc + half)[::-1]]),
-               INFERRED_BGR if inferred == "right" else RIGHT_BGR)]
+    shapes = [(np.vstack([lc, rc[::-1]]), LANE_FILL_BGR)]
+    for k, (side, coeffs, curve, colour) in enumerate((("left", left, lc, LEFT_BGR),
+                                                         ("right", right, rc, RIGHT_BGR))):
+        rows = seen[k] if seen is not None else (0.0, hb - 1.0)
+        if rows is not None:
+            # a gap under a search window's height is within the head's own resolution
+            # along the lane: drawn as seen
+            step = hb / max(1, ckpt.line_fit.n_windows)
+            rows = (0.0 if rows[0] < step else rows[0],
+                    hb - 1.0 if rows[1] > hb - 1.0 - step else rows[1])
+        if side == inferred or rows is None:
+            pieces = [(curve, INFERRED_BGR)]
+        elif rows == (0.0, hb - 1.0):
+            pieces = [(curve, colour)]
+        else:   # grey beyond the seen rows (far, then near), the seen part in colour
+            pieces = [(_curve(coeffs, hb, span), c) for span, c in (
+                ((0.0, rows[0]), INFERRED_BGR), (rows, colour),
+                ((rows[1], hb - 1.0), INFERRED_BGR)) if span[1] > span[0]]
+        shapes += [(np.vstack([p - half, (p + half)[::-1]]), c) for p, c in pieces]
     pts = np.vstack([poly for poly, _ in shapes])
     u = np.clip(pts[:, 0], -0.5, wb - 0.5)
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = ckpt.bev_to_image
@@ -75,8 +105,9 @@ def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint,
 def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
                    alpha: float = 0.35, out: np.ndarray | None = None) -> np.ndarray:
     """The frame with the lane area between the two fits filled and blended, the two lane
-    lines drawn (an inferred one grey, and said), and curvature and offset written on it
-    (BGR uint8, the frame's size).
+    lines drawn (grey where this frame did not see them: an inferred lane, said in the
+    text, and a seen one beyond its pixels), and curvature and offset written on it (BGR
+    uint8, the frame's size).
 
     The bird's-eye shapes are mapped into the image with ``bev_to_image`` (a homography
     maps straight edges to straight edges) and filled there, on the lane's bounding box
@@ -91,7 +122,8 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
         _text(out, ["unable to detect lanes"], FAIL_BGR)
         return out
     h, w = frame_bgr.shape[:2]
-    shapes = lane_polygons(result.left, result.right, ckpt, result.inferred)
+    shapes = lane_polygons(result.left, result.right, ckpt, result.inferred,
+                           seen_rows(result))
     if shapes is not None:
         pts = np.vstack([p for p, _ in shapes])
         x0, y0 = np.clip(np.floor(pts.min(axis=0)).astype(int) - 1, 0, [w, h])
