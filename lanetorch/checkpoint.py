@@ -188,6 +188,12 @@ class LineFitParams:
     # of the view), the other is put this far from it (a kerb or parked cars bound many
     # urban lanes without paint); the record says which side was inferred. 0: off
     infer_width_m: float = field(default=0.0, metadata=bounds(0.0, 10.0))
+    # before a lane is put at the lane width, the binary is searched within this many
+    # metres of that place for a worn line parallel to the lane found (the paint's few
+    # pixels the windows passed over); where one is supported along a quarter of the view
+    # the pair is fitted jointly to it instead (a road's lanes are not all the width the
+    # fit's frames had). 0: off, the lane is put at the width
+    infer_snap_m: float = field(default=0.0, metadata=bounds(0.0, 5.0))
     # a lane base this close to the camera's centre line is not a lane line (the arrows
     # painted in the middle of the lane the car is on); 0: off
     centre_clear_m: float = field(default=0.0, metadata=bounds(0.0, 3.0))

@@ -27,7 +27,7 @@ def _detect_and_eval(tmp_path, preset: str, images, labels, fmt: str) -> dict:
 
 def test_highway_fitted_on_synthetic_frames_finds_the_ego_lane_on_kitti(tmp_path):
     """Issue 12's target for the synthetic-only preset: ego-lane area pixel F >= 0.80 with
-    lanes in >= 90 % of the 48 KITTI road frames (0.864, 47 of 48 today)."""
+    lanes in >= 90 % of the 48 KITTI road frames (0.863, 47 of 48 today)."""
     root = shared_path("kitti_road")
     s = _detect_and_eval(tmp_path, "highway", root / "training" / "image_2", root,
                          "kitti-road")["kitti_road"]
@@ -48,8 +48,9 @@ def test_kitti_fitted_on_kitti_keeps_its_in_sample_score(tmp_path):
 
 def test_culane_preset_on_the_frames_it_was_not_fitted_on(tmp_path):
     """``culane`` was fitted on frames 0-29 of the shared drive; on 30-59 it scores CULane
-    ego F1 0.691 today (the target, 0.75, is not met: docs/evaluation.md). The floor 0.65
-    catches a regression."""
+    ego F1 0.727 today (the target, 0.75, is not met: docs/evaluation.md); 0.691 before
+    a worn line near the place a lane is inferred was taken (``line_fit.infer_snap_m``).
+    The floor 0.70 catches a regression."""
     root = shared_path("culane", "06030819_0755")
     held = tmp_path / "held"
     held.mkdir()
@@ -61,7 +62,7 @@ def test_culane_preset_on_the_frames_it_was_not_fitted_on(tmp_path):
         (held / label.name).symlink_to(label)
     s = _detect_and_eval(tmp_path, "culane", held, held, "culane")
     assert s["frames_with_lanes_predicted"] >= 26, s
-    assert s["culane"]["ego"]["f1"] >= 0.65, s["culane"]["ego"]
+    assert s["culane"]["ego"]["f1"] >= 0.70, s["culane"]["ego"]
 
 
 def test_highway_finds_lanes_in_the_assignments_bag_frames(tmp_path):

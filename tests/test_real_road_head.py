@@ -83,6 +83,50 @@ def test_in_a_sequence_the_lane_is_put_at_the_width_the_road_was_seen_with():
     assert abs(_x_bottom_m(tracker.update(_binary(2.1)).fit.left.coeffs) + 1.2) < 0.1
 
 
+def _worn(x_m: float, rows: tuple[int, ...]) -> np.ndarray:
+    """A worn line at ``x_m``: 20-row scraps of paint left at these rows, too few pixels
+    for a lane of their own."""
+    img = np.zeros(BEV[::-1], np.uint8)
+    x = int(round(BEV[0] / 2 + x_m / MPP[0]))
+    for y in rows:
+        cv2.line(img, (x, y), (x, y + 20), 1, 1)
+    return img
+
+
+def test_a_worn_line_near_the_inferred_place_is_where_the_lane_is_put():
+    # a 3.9 m lane, its left line worn to two scraps: put at the 3.3 m prior the left
+    # lane lies 0.6 m off; snapped, it lies on the scraps, and the record does not call it
+    # inferred (it was seen)
+    road = _binary(1.95) | _worn(-1.95, (60, 300))
+    assert _track(road, infer_width_m=0.0).status == "lost"
+    prior = _track(road, infer_snap_m=0.0)
+    assert prior.inferred == "left" and abs(_x_bottom_m(prior.left) + 1.35) < 0.1
+    snapped = _track(road, infer_snap_m=0.75)
+    assert snapped.status == "fitted" and snapped.inferred is None
+    assert abs(_x_bottom_m(snapped.left) + 1.95) < 0.1
+    assert abs(_x_bottom_m(snapped.right) - 1.95) < 0.1
+
+
+def test_a_snapped_pair_is_no_evidence_for_road_calibration():
+    # calibrate-road takes its pose from pairs the windows found: not from a lane put at the
+    # width, nor from one fitted to a worn line's scraps
+    from training.road_calibration.detections import _confident
+    assert _confident(_track(_binary(-1.95, 1.95)), BEV)
+    snapped = _track(_binary(1.95) | _worn(-1.95, (60, 300)), infer_snap_m=0.75)
+    assert snapped.fit.method == "snapped-left" and not _confident(snapped, BEV)
+
+
+def test_a_stray_blob_is_not_a_worn_line():
+    # one scrap (an arrow, a stone) is not a line: the lane is put at the prior
+    blob = _track(_binary(1.95) | _worn(-1.95, (200,)), infer_snap_m=0.75)
+    assert blob.inferred == "left" and abs(_x_bottom_m(blob.left) + 1.35) < 0.1
+
+
+def test_infer_snap_is_a_checkpoint_field_off_by_default():
+    assert LineFitParams().infer_snap_m == 0.0
+    assert real_road_head().infer_snap_m == 0.75
+
+
 def test_an_arrow_on_the_centre_line_is_not_a_lane_base():
     # an arrow painted 0.2 m right of the camera's centre line, one candidate per side
     road = _binary(-1.65, 0.2, 1.65)

@@ -44,12 +44,15 @@ def real_road_head(**changes) -> LineFitParams:
     parallel curves whose width may change as a 1.5 degree pitch error makes it; pixels
     further than 0.3 m from a first fit dropped; urban lanes from 2.2 m (to a kerb up to
     5.5 m) wide; a lane bounded by a kerb or parked cars without paint put 3.3 m from the
-    one that is found (a fit sets this to its labels' median lane width); no lane base
-    within 0.4 m of the camera's centre line (arrows painted in the lane)."""
+    one that is found (a fit sets this to its labels' median lane width), unless a worn
+    line parallel to it lies within 0.75 m of that place (a fifth of a lane: lanes of one
+    road class differ by about that much, 3.0-3.75 m on motorways, 2.75-3.5 m in towns, and
+    the neighbour lane's line is a whole lane away); no lane base within 0.4 m of the
+    camera's centre line (arrows painted in the lane)."""
     params = dict(base_peak_share=0.1, couple_windows=True, base_candidates=3,
                   max_pitch_error_rad=float(np.radians(1.5)), joint_fit=True,
                   outlier_px=32.0, lane_width_m=(2.2, 5.5), infer_width_m=3.3,
-                  centre_clear_m=0.4)
+                  infer_snap_m=0.75, centre_clear_m=0.4)
     params.update(changes)
     return LineFitParams(**params)
 

@@ -138,7 +138,8 @@ def _fit(xs: np.ndarray, ys: np.ndarray, min_pixels: int,
 def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
               slope_limit: float = 0.0, bin_px: float = 3.0,
               vote: bool = True,
-              weights: np.ndarray | None = None) -> tuple[LaneLine, LaneLine | None]:
+              weights: np.ndarray | None = None,
+              strong: int | None = None) -> tuple[LaneLine, LaneLine | None]:
     """Both lanes fitted at once as parallel curves: one shape ``a y**2 + b y``, an offset
     each and a width that may change linearly with ``y`` by up to ``slope_limit`` px per
     row (a pitch error makes it so): ``x_l = a y^2 + b y + c``, ``x_r = x_l + w0 + w1 y``.
@@ -153,9 +154,12 @@ def joint_fit(left: LaneLine, right: LaneLine, outlier_px: float = 0.0,
     The lanes come in fitted (:func:`_fit`: their pixels are the first fit's inliers).
     ``vote=False`` (a look-ahead, whose pixels lie near the last fit already) takes the
     weaker lane's offset and slope from a least-squares line instead of the vote.
-    ``weights`` (per bird's-eye row, :func:`row_weights`) weigh the joint least squares."""
+    ``weights`` (per bird's-eye row, :func:`row_weights`) weigh the joint least squares.
+    ``strong``: which lane (0 left, 1 right) leads, when the caller knows (default: the
+    one with more pixels)."""
     sides = [left, right]
-    strong = 0 if len(left.xs) >= len(right.xs) else 1
+    if strong is None:
+        strong = 0 if len(left.xs) >= len(right.xs) else 1
     weak = 1 - strong
     s_line = sides[strong]
     a, b, _ = s_line.coeffs

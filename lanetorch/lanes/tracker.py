@@ -24,11 +24,18 @@ from lanetorch.lanes.line_fit import (
     LaneLine,
     LineFit,
     base_candidates,
+    joint_fit,
     lane_pixels,
     lookahead_fit,
     row_weights,
     sliding_window_fit,
 )
+
+# a worn line taken for a lane (``LineFitParams.infer_snap_m``) must have this share of
+# ``min_lane_pixels`` and span this share of the view's rows: scraps of paint along the
+# road, not one blob (an arrow, a stone, the edge of a car)
+SNAP_MIN_PIXELS_SHARE = 0.1
+SNAP_MIN_ROWS_SHARE = 0.25
 
 
 @dataclass
@@ -155,7 +162,7 @@ class LaneTracker:
         if passing:
             return min(passing)[2], ""
         if p.infer_width_m > 0:
-            inferred = self._infer_other_side(first[0])
+            inferred = self._infer_other_side(first[0], pixels)
             if inferred is not None:
                 return inferred, ""
         return first
@@ -179,11 +186,15 @@ class LaneTracker:
             return np.median(np.stack(self.widths), axis=0)
         return np.array([0.0, 0.0, self.params.infer_width_m / self.mpp[0]])
 
-    def _infer_other_side(self, fit: LineFit) -> LineFit | None:
+    def _infer_other_side(self, fit: LineFit,
+                          pixels: tuple[np.ndarray, np.ndarray] | None = None
+                          ) -> LineFit | None:
         """``fit`` with its missing or implausible lane replaced by one at the lane width
         (:meth:`_seen_width_px`) from the lane that was found strongly (at least twice
         ``min_lane_pixels``, over more than half the view's rows, on its own side of the
-        camera); None if neither was."""
+        camera); None if neither was. With ``infer_snap_m`` and the binary's ``pixels``
+        (:func:`lane_pixels`) a worn line near that place is taken first
+        (:meth:`_snap_to_paint`)."""
         p = self.params
         w, h = self.bev_size
         best = None
@@ -201,9 +212,41 @@ class LaneTracker:
         side, line = best
         shift = self._seen_width_px() * (1 if side == "left" else -1)
         other = LaneLine(line.coeffs + shift, line.xs[:0], line.ys[:0])
+        if p.infer_snap_m > 0 and pixels is not None:
+            snapped = self._snap_to_paint(line, other, side, pixels, fit.windows)
+            if snapped is not None and not self._check(snapped):
+                return snapped
         left, right = (line, other) if side == "left" else (other, line)
         out = LineFit(left, right, fit.windows, f"inferred-{'right' if side == 'left' else 'left'}")
         return out if not self._check(out) else None
+
+    def _snap_to_paint(self, line: LaneLine, other: LaneLine, side: str,
+                       pixels: tuple[np.ndarray, np.ndarray],
+                       windows: list) -> LineFit | None:
+        """The pair fitted jointly (:func:`~lanetorch.lanes.line_fit.joint_fit`, ``line``
+        leading) to the binary's pixels within ``infer_snap_m`` of ``other``, the lane put
+        at the width: a worn line's few pixels, which the sliding windows passed over or
+        found too few of, vote for its offset and width slope. None unless the line they
+        agree on has :data:`SNAP_MIN_PIXELS_SHARE` of ``min_lane_pixels`` over
+        :data:`SNAP_MIN_ROWS_SHARE` of the view's rows."""
+        p = self.params
+        w, h = self.bev_size
+        ys, xs = pixels
+        near = np.abs(xs - np.polyval(other.coeffs, ys)) <= p.infer_snap_m / self.mpp[0]
+        if near.sum() < 3:
+            return None
+        band = LaneLine(other.coeffs, xs[near], ys[near])
+        strong = 0 if side == "left" else 1
+        pair = (line, band) if strong == 0 else (band, line)
+        outlier = p.outlier_px * w / p.reference_bev_size[0]
+        fitted = joint_fit(*pair, outlier, self.width_slope_px, weights=self.weights,
+                           strong=strong)
+        weak = fitted[1 - strong]
+        if weak is None or weak.n_pixels < SNAP_MIN_PIXELS_SHARE * p.min_lane_pixels or \
+                np.ptp(weak.ys) < SNAP_MIN_ROWS_SHARE * h:
+            return None
+        return LineFit(fitted[0], fitted[1], windows,
+                       f"snapped-{'right' if side == 'left' else 'left'}")
 
     def reset(self) -> None:
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.params.n_average)

@@ -62,7 +62,10 @@ class Detection:
 def _confident(track, bev_size) -> bool:
     fit = track.fit
     if track.status != "fitted" or track.inferred is not None or fit is None or \
-            fit.left is None or fit.right is None or fit.method.startswith("inferred"):
+            fit.left is None or fit.right is None or \
+            fit.method.startswith(("inferred", "snapped")):
+        # a lane put at the width, or fitted to a worn line's scraps, is no evidence of
+        # the pose
         return False
     hb = bev_size[1]
     return all(len(line.ys) > 0 and np.ptp(line.ys) >= MIN_ROW_SPAN * hb
