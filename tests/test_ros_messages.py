@@ -257,6 +257,33 @@ def test_ros2_shaped_messages_decode_and_keep_their_stamp(node_parts):
     node.count_lost(2)
     assert "3 dropped by the queue of one, 2 lost in transport" in node.summary()
     assert sum("lost in transport" in w for w in logs["warn"]) == 1  # the hint, once
+    # frames that never reached the callback (publication sequence gaps): the 2 DDS reported
+    # lost are not counted twice; the 4 others it overwrote unseen are dropped
+    node.count_sequence_gap(6)
+    assert "7 dropped by the queue of one, 2 lost in transport" in node.summary()
+
+
+def test_publication_gaps_count_frames_the_reader_never_got_from_one_publisher():
+    from lanetorch.ros.node import RMW_SEQUENCE_NUMBER_UNSUPPORTED, PublicationGaps
+
+    gaps = PublicationGaps()
+    # 18-22 overwritten in the reader history while the executor was late (seen on a loaded
+    # 2-core machine at 30 Hz): five frames, counted when 23 arrives
+    seen = [*range(1, 18), *range(23, 46)]
+    assert sum(gaps.see(n, publishers=1) for n in seen) == 5
+    # the node started after the camera: nothing is counted before the first message
+    late = PublicationGaps()
+    assert [late.see(n, 1) for n in (1000, 1001, 1003)] == [0, 0, 1]
+    # a restarted publisher numbers from 1 again: no gap, and counting goes on from there
+    assert [late.see(n, 1) for n in (1, 2, 4)] == [0, 0, 1]
+    # two publishers interleave their numbers: nothing is counted while both are matched
+    both = PublicationGaps()
+    assert [both.see(n, 2) for n in (1, 7, 2, 8)] == [0, 0, 0, 0]
+    assert [both.see(n, 1) for n in (9, 11)] == [0, 1]
+    # a middleware without sequence numbers counts nothing
+    none = PublicationGaps()
+    assert [none.see(RMW_SEQUENCE_NUMBER_UNSUPPORTED, 1) for _ in range(3)] == [0, 0, 0]
+    assert [none.see(v, 1) for v in (None, 0, 5)] == [0, 0, 0]
 
 
 def test_frame_inbox_keeps_the_newest_counts_replacements_and_uses_one_transport():

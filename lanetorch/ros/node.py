@@ -51,9 +51,12 @@ SUBSCRIBER_BUFF_SIZE = 64 * 1024 * 1024
 DEFAULT_LOG_EVERY_S = 5.0
 # ROS 2 reader history (best effort, keep last 5, as ROS 2's sensor-data QoS): the executor
 # thread empties it into the FrameInbox (the queue of one) as frames come, so it adds no lag;
-# it only holds frames that arrive while the executor waits for the GIL, which would
-# otherwise be overwritten inside DDS unseen and uncounted.
+# it only holds frames that arrive while the executor waits for the GIL. A longer wait
+# overwrites frames inside DDS, unreported (seen: 5 of 45 at 30 Hz on a loaded 2-core
+# machine); PublicationGaps counts them from the publisher's sequence numbers.
 ROS2_INPUT_DEPTH = 5
+# rmw's value for "this middleware gives no sequence numbers" (UINT64_MAX)
+RMW_SEQUENCE_NUMBER_UNSUPPORTED = 2**64 - 1
 ROS2_OUTPUT_DEPTH = 5
 
 
@@ -61,11 +64,14 @@ ROS2_OUTPUT_DEPTH = 5
 class NodeStats:
     """Counters since start: ``processed`` frames, ``skipped`` malformed messages by kind,
     ``dropped`` frames the queue of one threw away (ROS 1: header.seq gaps; ROS 2: frames
-    replaced in the FrameInbox) and ``lost`` frames DDS reported lost in transport (ROS 2)."""
+    replaced in the FrameInbox, and frames DDS overwrote in the reader history, see
+    :meth:`LaneNode.count_sequence_gap`) and ``lost`` frames DDS reported lost in transport
+    (ROS 2)."""
 
     processed: int = 0
     dropped: int = 0
     lost: int = 0
+    sequence_gaps: int = 0  # ROS 2: frames the publisher sent that never reached the node
     skipped: dict[str, int] = field(default_factory=dict)
     processing_s: float = 0.0
 
@@ -136,6 +142,20 @@ class LaneNode:
         """``n`` frames were thrown away by the queue of one before they were processed."""
         self.stats.dropped += n
 
+    def count_sequence_gap(self, n: int) -> None:
+        """``n`` more frames of the publisher never reached the subscription callback (gaps in
+        its publication sequence numbers, :class:`PublicationGaps`). Those DDS reported lost
+        in transport are in ``lost``; the rest it overwrote in the reader history while the
+        node fell behind, and :attr:`dropped` counts them."""
+        self.stats.sequence_gaps += max(0, n)
+
+    @property
+    def dropped(self) -> int:
+        """Frames the node threw away unprocessed: replaced in its queue of one, or (ROS 2)
+        overwritten in the DDS reader history before the executor took them."""
+        s = self.stats
+        return s.dropped + max(0, s.sequence_gaps - s.lost)
+
     def count_lost(self, n: int) -> None:
         """DDS reports ``n`` more frames lost between the camera and this node."""
         if n <= 0:
@@ -177,10 +197,43 @@ class LaneNode:
         if self.ros_version == 1:
             parts.append(f"{s.dropped} dropped by the queue of one (header.seq gaps)")
         else:
-            parts.append(f"{s.dropped} dropped by the queue of one, {s.lost} lost in transport")
+            parts.append(f"{self.dropped} dropped by the queue of one, {s.lost} lost in "
+                         "transport")
         if s.skipped:
             parts.append("skipped " + ", ".join(f"{n} x {k}" for k, n in s.skipped.items()))
         return ", ".join(p for p in parts if p)
+
+
+class PublicationGaps:
+    """Frames a ROS 2 publisher sent that never reached the subscription, from the
+    ``publication_sequence_number`` of each message's info (1, 2, 3, ... per publisher).
+
+    DDS overwrites unseen, and does not report, what a keep-last reader history cannot hold
+    while the executor is late; a best-effort frame lost in transport leaves a gap too. ROS 2
+    headers have no ``seq``, so this is how the node counts every frame it missed.
+    :meth:`see` returns the frames missed just before this message. Counted only while one
+    publisher is matched (the number of another's messages tells nothing) and when the
+    middleware gives numbers; a number at or below the last one (a new publisher, say)
+    starts again without a gap; nothing is counted before the first message.
+
+    Example:
+        >>> gaps = PublicationGaps()
+        >>> [gaps.see(n, publishers=1) for n in (1, 2, 5, 6, 1, 3)]
+        [0, 0, 2, 0, 0, 1]
+    """
+
+    def __init__(self):
+        self._last: int | None = None
+
+    def see(self, sequence_number: int | None, publishers: int) -> int:
+        if (sequence_number is None or sequence_number <= 0
+                or sequence_number >= RMW_SEQUENCE_NUMBER_UNSUPPORTED or publishers != 1):
+            self._last = None
+            return 0
+        last, self._last = self._last, sequence_number
+        if last is None or sequence_number <= last:
+            return 0
+        return sequence_number - last - 1
 
 
 class FrameInbox:
@@ -443,8 +496,16 @@ def _run_ros2(preset, checkpoint, input_topic, log_every_s, resize, ros_args,
                             reliability=ReliabilityPolicy.BEST_EFFORT,
                             durability=DurabilityPolicy.VOLATILE)
 
+        subscriptions = {}
+
         def offer(transport):
-            def cb(msg):
+            gaps = PublicationGaps()
+
+            def cb(msg, info):
+                if inbox.transport in (None, transport):  # (the other transport is ignored)
+                    lane_node.count_sequence_gap(gaps.see(
+                        info.get("publication_sequence_number"),
+                        subscriptions[transport].get_publisher_count()))
                 if inbox.put(msg, transport):
                     lane_node.count_dropped(1)
             return cb
@@ -452,8 +513,8 @@ def _run_ros2(preset, checkpoint, input_topic, log_every_s, resize, ros_args,
         for topic, cls, transport in ((settings.input_topic, Image, "raw"),
                                       (settings.input_topic + COMPRESSED_SUFFIX,
                                        CompressedImage, "compressed")):
-            _subscribe_counting_losses(ros_node, cls, topic, offer(transport), in_qos,
-                                       lane_node.count_lost)
+            subscriptions[transport] = _subscribe_counting_losses(
+                ros_node, cls, topic, offer(transport), in_qos, lane_node.count_lost)
         worker = threading.Thread(target=_detection_worker, args=(inbox, lane_node, log),
                                   name="lane_detection", daemon=True)
         worker.start()
