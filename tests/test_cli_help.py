@@ -104,6 +104,20 @@ def test_presets_are_checkpoints_only(capsys):
     assert "unknown preset 'culane.report'" in capsys.readouterr().err
 
 
+def test_a_preset_name_given_as_a_checkpoint_file_points_to_preset(tmp_path, capsys,
+                                                                   monkeypatch):
+    monkeypatch.chdir(tmp_path)   # no file called "highway" here
+    assert main(["detect", str(REPO / "README.md"), "--checkpoint", "highway", "--out",
+                 "unused"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "highway: cannot read checkpoint" in err
+    assert "`--preset highway`" in err
+    # a missing file that is not a preset's name gets no such hint
+    assert main(["detect", str(REPO / "README.md"), "--checkpoint", "mine.json", "--out",
+                 "unused"]) == 2
+    assert "--preset" not in capsys.readouterr().err
+
+
 def test_constants_kept_light_agree_with_their_sources():
     from lanetorch.cli import detect, eval, filters
     from lanetorch.conditioning.noise_study import DEFAULT_LEVELS

@@ -18,6 +18,17 @@ def add_checkpoint_arguments(parser: argparse.ArgumentParser, required: bool = T
 def checkpoint_from_args(args: argparse.Namespace):
     """The :class:`lanetorch.checkpoint.Checkpoint` that ``--preset`` / ``--checkpoint``
     name (imported here: the parser must not load numpy)."""
-    from lanetorch.checkpoint import load, load_preset
+    from pathlib import Path
 
-    return load(args.checkpoint) if args.checkpoint else load_preset(args.preset)
+    from lanetorch.checkpoint import CheckpointError, load, load_preset
+
+    if not args.checkpoint:
+        return load_preset(args.preset)
+    try:
+        return load(args.checkpoint)
+    except CheckpointError as exc:
+        # `--checkpoint highway`: the name of a shipped preset, not a file here
+        if not Path(args.checkpoint).exists() and args.checkpoint in preset_names():
+            raise CheckpointError(f"{exc}; the shipped preset is "
+                                  f"`--preset {args.checkpoint}`") from exc
+        raise
