@@ -39,6 +39,7 @@ import numpy as np
 from lanetorch.checkpoint import Band, Checkpoint, from_camera
 from lanetorch.evaluation.tusimple import lane_angle_rad, sample_lane, scaled_threshold_px
 from lanetorch.geometry.camera import image_points_to_bev
+from lanetorch.lanes.extrapolate import support_rows
 from lanetorch.lanes.tracker import LaneTracker
 from lanetorch.output.records import lane_image_points
 from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
@@ -202,14 +203,17 @@ class DetectionScorer:
         if not res.detected:
             return 0.0
         shares = []
+        # the lanes as lanes.jsonl reports them: the tangent beyond the rows seen
+        sup = support_rows(res, ck.bev_size[1])
         if self.area:
-            pred = [np.asarray(lane_image_points(c, frame.view), np.float64).reshape(-1, 2)
-                    for c in (res.left, res.right)]
+            pred = [np.asarray(lane_image_points(c, frame.view, support_rows_px=r),
+                               np.float64).reshape(-1, 2)
+                    for c, r in zip((res.left, res.right), sup, strict=True)]
             return ego_area_f(pred, frame.ego_img)
         if self.tol_px:
-            for coeffs, lab, tol in zip((res.left, res.right), frame.ego_img, frame.tol_img,
-                                        strict=True):
-                pred = np.asarray(lane_image_points(coeffs, frame.view),
+            for coeffs, lab, tol, r in zip((res.left, res.right), frame.ego_img,
+                                           frame.tol_img, sup, strict=True):
+                pred = np.asarray(lane_image_points(coeffs, frame.view, support_rows_px=r),
                                   np.float64).reshape(-1, 2)
                 xs = sample_lane(pred, lab[:, 1], reach_px=_REACH_PX)
                 shares.append(float(np.mean((xs >= 0) & (np.abs(xs - lab[:, 0]) < tol))))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lanetorch.lanes.extrapolate import lane_x_px
+
 
 def coeffs_in_metres(coeffs: np.ndarray, metres_per_pixel: tuple[float, float]) -> np.ndarray:
     """``x = a y^2 + b y + c`` in pixels -> the same curve with x and y in metres."""
@@ -28,13 +30,20 @@ def lane_width_m(left: np.ndarray, right: np.ndarray, ys_px: np.ndarray,
     return (np.polyval(right, ys_px) - np.polyval(left, ys_px)) * mx
 
 
-def offset_m(left: np.ndarray, right: np.ndarray, bev_size: tuple[int, int], mx: float) -> float:
+def offset_m(left: np.ndarray, right: np.ndarray, bev_size: tuple[int, int], mx: float,
+             support_rows_px: tuple[tuple[float, float], ...] | None = None) -> float:
     """Vehicle offset from the lane centre at the bottom row; positive: right of centre.
 
-    The camera is at the middle column of the bird's-eye view.
+    The camera is at the middle column of the bird's-eye view. With ``support_rows_px``
+    (per lane, :func:`lanetorch.lanes.extrapolate.support_rows`) a lane not seen down to
+    the bottom row is taken there along its tangent, as ``lanes.jsonl`` reports it.
     """
     w, h = bev_size
-    centre = 0.5 * (np.polyval(left, h) + np.polyval(right, h))
+    if support_rows_px is None:
+        centre = 0.5 * (np.polyval(left, h) + np.polyval(right, h))
+    else:
+        centre = 0.5 * sum(float(lane_x_px(c, np.array([float(h)]), r)[0])
+                           for c, r in zip((left, right), support_rows_px, strict=True))
     return float((w / 2.0 - centre) * mx)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from lanetorch.checkpoint import LineFitParams
 from lanetorch.lanes import measure
+from lanetorch.lanes.extrapolate import support_rows
 from lanetorch.lanes.line_fit import (
     LaneLine,
     LineFit,
@@ -260,7 +261,8 @@ class LaneTracker:
         w, h = self.bev_size
         radii = [measure.curvature_radius_m(c, h, self.mpp) for c in (result.left, result.right)]
         result.curvature_m = float(np.mean(radii))
-        result.offset_m = measure.offset_m(result.left, result.right, self.bev_size, self.mpp[0])
+        result.offset_m = measure.offset_m(result.left, result.right, self.bev_size, self.mpp[0],
+                                           support_rows(result, h))
         return result
 
     def update(self, binary: np.ndarray) -> TrackResult:

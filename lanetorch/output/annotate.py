@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from lanetorch.checkpoint import Checkpoint
+from lanetorch.lanes.extrapolate import lane_x_px, support_rows
 from lanetorch.lanes.tracker import TrackResult
 
 LANE_FILL_BGR = (0, 200, 0)
@@ -18,12 +19,14 @@ FAIL_BGR = (0, 0, 255)
 INFERRED_BGR = (170, 170, 170)
 
 
-def _curve(coeffs: np.ndarray, hb: int, rows: tuple[float, float] | None = None
-           ) -> np.ndarray:
-    """(N, 2) bird's-eye points of the curve over the whole view, or over ``rows``."""
+def _curve(coeffs: np.ndarray, hb: int, rows: tuple[float, float] | None = None,
+           support: tuple[float, float] | None = None) -> np.ndarray:
+    """(N, 2) bird's-eye points of the lane over the whole view, or over ``rows``: the
+    curve on its ``support`` rows (default: the whole view) and its tangent beyond
+    (:func:`lanetorch.lanes.extrapolate.lane_x_px`), as ``lanes.jsonl`` reports it."""
     y0, y1 = rows if rows is not None else (0.0, hb - 1.0)
     ys = np.linspace(y0, y1, max(int((y1 - y0 + 1.0) // 4), 2))
-    return np.column_stack([np.polyval(coeffs, ys), ys])
+    return np.column_stack([lane_x_px(coeffs, ys, support or (0.0, hb - 1.0)), ys])
 
 
 def seen_rows(result: TrackResult) -> tuple[tuple[float, float] | None, ...] | None:
@@ -58,17 +61,21 @@ _SUBPIXEL_BITS = 2  # polygon vertices at 1/4 px
 
 def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint,
                   inferred: str | None = None,
-                  seen: tuple[tuple[float, float] | None, ...] | None = None
+                  seen: tuple[tuple[float, float] | None, ...] | None = None,
+                  support: tuple[tuple[float, float], ...] | None = None
                   ) -> list[tuple[np.ndarray, tuple[int, int, int]]] | None:
     """The lane area and the two lane lines as (image polygon (N, 2), BGR colour), in
     drawing order; the lines are bands ``max(2, Wb // 80)`` bird's-eye pixels wide, so
     they thin with distance as painted lines do. A line is grey where it was not seen:
     the ``inferred`` side (``"left"`` / ``"right"``: put at the lane width) all along,
     and with ``seen`` (:func:`seen_rows`) each line outside the rows its pixels cover,
-    where the curve is extrapolated. None if the region is not all in front of the
+    where the curve is extrapolated; with ``support`` (per lane,
+    :func:`lanetorch.lanes.extrapolate.support_rows`) each lane follows its tangent beyond
+    those rows, as in ``lanes.jsonl``. None if the region is not all in front of the
     camera. Bird's-eye x is clipped to the bird's-eye image, as a warp would."""
     wb, hb = ckpt.bev_size
-    lc, rc = _curve(left, hb), _curve(right, hb)
+    support = support or (None, None)
+    lc, rc = _curve(left, hb, support=support[0]), _curve(right, hb, support=support[1])
     half = np.array([max(2, wb // 80) / 2.0, 0.0])
     shapes = [(np.vstack([lc, rc[::-1]]), LANE_FILL_BGR)]
     for k, (side, coeffs, curve, colour) in enumerate((("left", left, lc, LEFT_BGR),
@@ -85,7 +92,7 @@ def lane_polygons(left: np.ndarray, right: np.ndarray, ckpt: Checkpoint,
         elif rows == (0.0, hb - 1.0):
             pieces = [(curve, colour)]
         else:   # grey beyond the seen rows (far, then near), the seen part in colour
-            pieces = [(_curve(coeffs, hb, span), c) for span, c in (
+            pieces = [(_curve(coeffs, hb, span, support[k]), c) for span, c in (
                 ((0.0, rows[0]), INFERRED_BGR), (rows, colour),
                 ((rows[1], hb - 1.0), INFERRED_BGR)) if span[1] > span[0]]
         shapes += [(np.vstack([p - half, (p + half)[::-1]]), c) for p, c in pieces]
@@ -123,7 +130,7 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
         return out
     h, w = frame_bgr.shape[:2]
     shapes = lane_polygons(result.left, result.right, ckpt, result.inferred,
-                           seen_rows(result))
+                           seen_rows(result), support_rows(result, ckpt.bev_size[1]))
     if shapes is not None:
         pts = np.vstack([p for p, _ in shapes])
         x0, y0 = np.clip(np.floor(pts.min(axis=0)).astype(int) - 1, 0, [w, h])
@@ -192,10 +199,11 @@ def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
             pixels[line.ys.astype(np.intp) * wb + line.xs] = color
     for x0, y0, x1, y1 in fit.windows:
         cv2.rectangle(out, (x0, y0), (x1, y1), WINDOW_BGR, 1)
-    for coeffs in (result.left, result.right):
+    for coeffs, support in zip((result.left, result.right), support_rows(result, hb),
+                               strict=True):
         if coeffs is not None:
-            cv2.polylines(out, [_curve(coeffs, hb).round().astype(np.int32)], False,
-                          CURVE_BGR, 2)
+            cv2.polylines(out, [_curve(coeffs, hb, support=support).round()
+                                .astype(np.int32)], False, CURVE_BGR, 2)
     legend = legend_patch(wb)
     lh, lw = legend.shape[:2]
     if lh < hb // 2:
