@@ -17,7 +17,8 @@ Runs ``lanetorch detect`` / ``lanetorch eval`` / ``lanetorch fit`` exactly as a 
   ``snow`` and ``snow-fitted``: frames with lanes. There are no labels: ``--pictures``
   writes contact sheets to look at (``bag_frames.jpg``, ``snow_frames.jpg``).
 * **TuSimple** (6 frames): the recipe for a new camera fitted on 3 frames, scored on the
-  other 3, both ways round (ego-lane accuracy).
+  other 3, both ways round (ego-lane accuracy); then fitted on each of the 20 ways to take
+  3 of the 6, the mean over the 20 (~4 min).
 * **CULane** (one drive, 60 frames): ``culane`` (fitted on frames 0-29) on frames 30-59.
 
 Needs ``../shared/data``; each set that is absent is skipped with a line saying so.
@@ -195,7 +196,36 @@ def tusimple_rows(out: Path) -> list[dict]:
         rows.append({"set": "TuSimple", "checkpoint": f"new-camera recipe, fitted on {fitted}",
                      "scope": f"frames {'3-5' if skip == 0 else '0-2'} (not fitted)",
                      "summary": s})
+    scores = tusimple_split_scores(out / "tusimple_splits")
+    rows.append({"set": "TuSimple", "checkpoint": "new-camera recipe, every 3 of the 6",
+                 "scope": "the other 3 of each (20 fits)", "splits": scores})
     return rows
+
+
+def tusimple_split_scores(out: Path) -> dict[str, dict]:
+    """The new-camera recipe fitted on each of the 20 ways to take 3 of the 6 TuSimple
+    frames, scored on the other 3: ``{"013": {"accuracy", "found"}, ...}`` (the frames
+    fitted on; ego accuracy and frames with lanes of the 3 held out). Two fits on 3 frames
+    each say little: one changed step of the detection search changes which lanes a
+    held-out frame keeps; the 20 say how the recipe transfers. ~4 min."""
+    import itertools
+
+    scores = {}
+    for fitted in itertools.combinations(range(6), 3):
+        tag = "".join(map(str, fitted))
+        data = out / tag / "data"       # the fit's 3 frames, in the TuSimple layout
+        for sub in ("image", "gt_binary_image", "gt_instance_image"):
+            links([TUSIMPLE / sub / f"{i:04d}.png" for i in fitted], data / sub)
+        ck = out / tag / "fit.json"
+        run(["fit", "--data", str(data), "--format", "tusimple-masks", *NEW_CAMERA,
+             "--out", str(ck)])
+        held = links([TUSIMPLE / "image" / f"{i:04d}.png" for i in range(6)
+                      if i not in fitted], out / tag / "held")
+        s = evaluate(detect(held, ["--checkpoint", str(ck)], out / tag / "det"), TUSIMPLE,
+                     "tusimple-masks", out / tag / "det" / "eval")
+        scores[tag] = {"accuracy": s["tusimple"]["ego"]["accuracy"] or 0.0,
+                       "found": s["frames_with_lanes_predicted"]}
+    return scores
 
 
 def culane_rows(out: Path) -> list[dict]:
@@ -228,6 +258,12 @@ def table(rows: list[dict]) -> str:
             if bev:
                 score += f"; bird's-eye F {bev['f']:.3f}"
             found = f"{k['frames_with_lanes']} of {k['frames']}"
+        elif "splits" in r:
+            acc = [v["accuracy"] for v in r["splits"].values()]
+            score = (f"ego accuracy mean **{np.mean(acc):.3f}** (min {min(acc):.3f}; "
+                     f">= 0.90 in {sum(a >= 0.9 for a in acc)} of {len(acc)})")
+            found = (f"{sum(v['found'] for v in r['splits'].values())} of "
+                     f"{3 * len(acc)}")
         elif "summary" in r:
             s = r["summary"]
             te, ce = s["tusimple"]["ego"], s["culane"]["ego"]
