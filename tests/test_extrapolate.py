@@ -119,3 +119,33 @@ def test_the_offset_is_measured_on_the_lane_as_reported():
     assert offset_m(left, right, bev, mx, support) == pytest.approx(
         (200.0 - 0.5 * (140.0 + x_right)) * mx)
     assert abs(offset_m(left, right, bev, mx, support) - offset_m(left, right, bev, mx)) > 1.0
+
+
+def test_in_a_sequence_the_averaged_lane_rests_on_the_rows_all_its_fits_saw():
+    """The reported curve of a sequence is the average of the last fits: a frame that sees
+    the right lane only far away does not make the average go straight near the car
+    where the frame before saw it (CULane 30-59 as a sequence: F1 0.483 with this frame's
+    rows, 0.500 with all the averaged fits')."""
+    import cv2
+
+    from lanetorch.lanes.tracker import LaneTracker
+
+    ckpt = load_preset("highway")
+    wb, hb = ckpt.bev_size
+    mx = ckpt.metres_per_pixel[0]
+    tracker = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel,
+                          ckpt.camera["height_m"])
+    supports = []
+    for near_right in (True, False):
+        binary = np.zeros((hb, wb), np.uint8)
+        for x_m in (-1.65, 1.65):
+            x = int(round(wb / 2 + x_m / mx))
+            cv2.line(binary, (x, 0), (x, hb - 1 if x_m < 0 or near_right else hb // 2), 1, 4)
+        result = tracker.update(binary)
+        assert result.status == "fitted"
+        supports.append(support_rows(result, hb))
+    assert supports[0][1][1] > hb - 5                     # seen down to the bottom
+    assert supports[1][1] == supports[0][1]               # and so the average rests on it
+    tracker.reset()
+    alone = tracker.update(binary)                        # the far-only frame by itself
+    assert support_rows(alone, hb)[1][1] == pytest.approx(hb // 2, abs=5)

@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:   # the tracker measures its lanes with lane_x_px
+if TYPE_CHECKING:   # the tracker measures its lanes with this module
+    from lanetorch.lanes.line_fit import LineFit
     from lanetorch.lanes.tracker import TrackResult
 
 
@@ -43,22 +44,41 @@ def lane_x_px(coeffs: np.ndarray, ys_px: np.ndarray,
     return x
 
 
-def support_rows(result: TrackResult, bev_height_px: int
-                 ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Per lane (left, right) the bird's-eye rows ``(first, last)`` its curve rests on.
-
-    This frame's own fit (``fitted``): the rows its own pixels cover, also when the two
-    lanes are fitted together (``line_fit.joint_fit``: their width may change along the
-    road, so a lane's end is not pinned by the other's pixels); a lane put at the lane
-    width from the other (no pixels) rests on the other's. Otherwise (``held``, the
-    average of earlier fits, whose rows are not kept) the whole view, ``(0, H - 1)``."""
-    view = (0.0, bev_height_px - 1.0)
-    fit = result.fit
-    if result.status != "fitted" or fit is None:
-        return view, view
+def seen_rows(fit: LineFit | None) -> tuple[tuple[float, float] | None, ...]:
+    """Per lane (left, right) of one frame's fit the bird's-eye rows ``(first, last)`` its
+    curve rests on: the rows its own pixels cover, also when the two lanes are fitted
+    together (``line_fit.joint_fit``: their width may change along the road, so a lane's
+    end is not pinned by the other's pixels); a lane put at the lane width from the other
+    (no pixels) rests on the other's; None where neither has pixels."""
+    if fit is None:
+        return None, None
     own = [None if line is None or line.n_pixels == 0 else
            (float(line.ys.min()), float(line.ys.max())) for line in (fit.left, fit.right)]
     seen = [r for r in own if r is not None]
-    if not seen:
-        return view, view
-    return tuple(r if r is not None else seen[0] for r in own)
+    return tuple(r if r is not None else (seen[0] if seen else None) for r in own)
+
+
+def merge_rows(rows) -> tuple[float, float] | None:
+    """The span of several ``(first, last)`` row ranges (None ones left out); None if
+    none is given."""
+    rows = [r for r in rows if r is not None]
+    if not rows:
+        return None
+    return min(r[0] for r in rows), max(r[1] for r in rows)
+
+
+def support_rows(result: TrackResult, bev_height_px: int
+                 ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Per lane (left, right) the bird's-eye rows ``(first, last)`` its reported curve
+    rests on: those the tracker kept for it (``result.support_rows_px``: in a sequence the
+    curve is the average of the last fits, and rests on the rows all of them saw), else,
+    for this frame's own fit (``fitted``), :func:`seen_rows`; the whole view,
+    ``(0, H - 1)``, where nothing says."""
+    view = (0.0, bev_height_px - 1.0)
+    if result.support_rows_px is not None:
+        rows = result.support_rows_px
+    elif result.status == "fitted":
+        rows = seen_rows(result.fit)
+    else:
+        rows = (None, None)
+    return tuple(r if r is not None else view for r in rows)

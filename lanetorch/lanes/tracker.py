@@ -20,7 +20,7 @@ import numpy as np
 
 from lanetorch.checkpoint import LineFitParams
 from lanetorch.lanes import measure
-from lanetorch.lanes.extrapolate import support_rows
+from lanetorch.lanes.extrapolate import merge_rows, seen_rows, support_rows
 from lanetorch.lanes.line_fit import (
     LaneLine,
     LineFit,
@@ -51,6 +51,9 @@ class TrackResult:
     curvature_m: float | None = None
     offset_m: float | None = None
     inferred: str | None = None   # "left" / "right": that lane was put at the lane width
+    # per lane the bird's-eye rows (first, last) the fits averaged into it saw it on
+    # (lanetorch.lanes.extrapolate.support_rows); None: not tracked
+    support_rows_px: tuple[tuple[float, float] | None, tuple[float, float] | None] | None = None
 
     @property
     def detected(self) -> bool:
@@ -250,12 +253,18 @@ class LaneTracker:
                        f"snapped-{'right' if side == 'left' else 'left'}")
 
     def reset(self) -> None:
-        self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.params.n_average)
+        # (left coeffs, right coeffs, rows each lane was seen on) of the recent good fits
+        self.history: deque[tuple] = deque(maxlen=self.params.n_average)
         # right minus left coefficients of the recent fits that saw both lanes; kept when
         # the lanes are lost, forgotten only when a new sequence starts
         self.widths: deque[np.ndarray] = deque(maxlen=self.params.n_average)
         self.last_fit: LineFit | None = None
         self.frames_since_good = 0
+
+    def _support(self) -> tuple:
+        """Per lane the rows the averaged fits saw it on, together (an average of fits
+        rests on all their pixels)."""
+        return tuple(merge_rows(h[2][k] for h in self.history) for k in (0, 1))
 
     def _measure(self, result: TrackResult) -> TrackResult:
         w, h = self.bev_size
@@ -275,7 +284,7 @@ class LaneTracker:
         if fit is None or reason:
             fit, reason = self._fresh_search(binary)
         if not reason:
-            self.history.append((fit.left.coeffs, fit.right.coeffs))
+            self.history.append((fit.left.coeffs, fit.right.coeffs, seen_rows(fit)))
             self.last_fit = fit
             self.frames_since_good = 0
             left = np.mean([h[0] for h in self.history], axis=0)
@@ -284,12 +293,14 @@ class LaneTracker:
                 if fit.method.startswith("inferred-") else None
             if inferred is None:
                 self.widths.append(fit.right.coeffs - fit.left.coeffs)
-            return self._measure(TrackResult("fitted", left, right, fit, inferred=inferred))
+            return self._measure(TrackResult("fitted", left, right, fit, inferred=inferred,
+                                             support_rows_px=self._support()))
         self.frames_since_good += 1
         if self.history and self.frames_since_good <= self.params.keep_last_frames:
             left = np.mean([h[0] for h in self.history], axis=0)
             right = np.mean([h[1] for h in self.history], axis=0)
-            return self._measure(TrackResult("held", left, right, fit, reason))
+            return self._measure(TrackResult("held", left, right, fit, reason,
+                                             support_rows_px=self._support()))
         self.history.clear()
         self.last_fit = None
         return TrackResult("lost", None, None, fit, reason)
