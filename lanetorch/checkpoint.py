@@ -106,6 +106,9 @@ class Thresholds:
     the band on the road-edge filter (:mod:`lanetorch.threshold.edge`, the step between
     the road ``marking_side_m`` either side: kerbs, grass). ``marking_s``: where
     enabled, the marking band counts only where HLS S is in it (a veto on vegetation).
+    ``border``: a band on the same road-edge filter that is not part of the lane binary:
+    the road's borders without paint (:mod:`lanetorch.threshold.border`), which the head
+    turns to only where the painted lines make no lane of a plausible width.
     """
     gradient: Band = _band(25.0, 100.0)
     gradient_mode: str = field(default="magnitude",
@@ -114,6 +117,7 @@ class Thresholds:
                                 metadata=bounds(choices=("frame_max", "relative")))
     marking: Band = _band(30.0, 255.0, enabled=False)
     edge: Band = _band(30.0, 255.0, enabled=False)
+    border: Band = _band(15.0, 255.0, enabled=False)
     # the marking band counts only where HLS S lies in this band: paint is white or grey
     # (low S) or yellow; grass, leaves and gravel verges are textured and saturated
     marking_s: Band = _band(0.0, 255.0, enabled=False)
@@ -144,6 +148,9 @@ class Morphology:
     open_kernel_px: int = field(default=0, metadata=bounds(0, 51))  # 0, 1: no opening
     min_blob_px: int = field(default=0, metadata=bounds(0, 10_000_000))
     bev_min_length_m: float = field(default=0.0, metadata=bounds(0.0, 100.0))  # 0: off
+    # the same for the road-border pixels (Thresholds.border): a kerb or the edge of the
+    # asphalt runs on for metres; the lateral edges of shadows, cars and texture do not
+    border_min_length_m: float = field(default=2.0, metadata=bounds(0.0, 100.0))
 
 
 @dataclass
@@ -210,6 +217,12 @@ class LineFitParams:
     # TuSimple and CULane cameras see the road from 3-8 m to 80 m: at 0.05 m per row the
     # near half of the image is a tenth of the view). 0: every pixel alike, the assignment's
     near_weight_power: float = field(default=0.0, metadata=bounds(0.0, 4.0))
+    # with road-border pixels (Thresholds.border) a fresh search is made again with them
+    # added to the paint, and its lanes are taken where they pass the checks and their
+    # width is nearer the expected lane width (as pair_rank_cost_m) by this many metres, or
+    # the paint gave none: a kerb without a line is the lane's border, not the wall or the
+    # hedge beyond the pavement
+    border_width_gain_m: float = field(default=0.3, metadata=bounds(0.0, 10.0))
 
 
 @dataclass

@@ -31,7 +31,8 @@ ENCODER_SLACK_PX = 2
 
 class FrameResult:
     """One frame's result: the tracked lanes (``track``), the binary bird's-eye view
-    (``binary_bev``, (Hb, Wb) uint8 0/1) and, built on first access, the lane ``record``
+    (``binary_bev``, (Hb, Wb) uint8: 1 the lane binary, 2 road-border pixels,
+    :mod:`lanetorch.threshold.border`) and, built on first access, the lane ``record``
     and the pictures ``annotated_bgr`` (the input frame's size) and ``birdseye_bgr``.
 
     Each is built once, when first asked for: callers that need only the record
@@ -122,7 +123,8 @@ class FrameResult:
 
 
 class TorchBackend:
-    """Hard-mode tensor ops: BGR uint8 frames -> binary bird's-eye (B, Hb, Wb) uint8."""
+    """Hard-mode tensor ops: BGR uint8 frames -> binary bird's-eye (B, Hb, Wb) uint8 (the
+    lane binary, and the border pixels as bit 1: :mod:`lanetorch.threshold.border`)."""
 
     def __init__(self, ckpt: Checkpoint):
         # imported here so that the OpenCV path does not load the tensor ops
@@ -144,6 +146,7 @@ class TorchBackend:
     @torch.no_grad()
     def binary_bev(self, frames_bgr: list[np.ndarray]) -> np.ndarray:
         from lanetorch.io.frames import bgr_to_tensor
+        from lanetorch.threshold.border import border_length_px, pack
         from lanetorch.threshold.morphology import bev_length_filter, bev_length_px
 
         rgb = self.condition(bgr_to_tensor(frames_bgr))
@@ -152,6 +155,14 @@ class TorchBackend:
         k = bev_length_px(self.ckpt)
         if k > 1:
             out = np.stack([bev_length_filter(np.ascontiguousarray(m), k) for m in out])
+        if self.binary.use_border:
+            border = (self.perspective(self.binary.border(rgb, "hard"))[:, 0] >= 0.5)
+            border = border.to(torch.uint8).numpy()
+            k = border_length_px(self.ckpt)
+            if k > 1:
+                border = np.stack([bev_length_filter(np.ascontiguousarray(m), k)
+                                   for m in border])
+            out = pack(out, border)
         return out
 
 

@@ -42,6 +42,7 @@ from lanetorch.geometry.camera import image_points_to_bev
 from lanetorch.lanes.extrapolate import support_rows
 from lanetorch.lanes.tracker import LaneTracker
 from lanetorch.output.records import lane_image_points
+from lanetorch.threshold.border import border_length_px, pack
 from lanetorch.threshold.morphology import bev_length_filter, bev_length_px, remove_small_blobs
 from lanetorch.threshold.roi import roi_mask_u8
 
@@ -71,6 +72,8 @@ class _Frame:
     view: object = None
     cache_key: tuple | None = None         # the thresholds the cached bird's-eye is of
     cache: np.ndarray | None = None
+    border_key: tuple | None = None        # the same for the road-border pixels
+    border: np.ndarray | None = None
 
 
 def _thresholds_key(th) -> tuple:
@@ -111,8 +114,13 @@ class DetectionScorer:
             for H, v in views:
                 self.frames.append(self._frame(f, planes, H, v))
         self.scored = [f for f in self.frames if f.ego_bev is not None]
+        # road-border pixels (lanetorch.threshold.border) need the edge filter's plane
+        self.has_edge_plane = "edge" in names
         # the settings set_head starts from
         self.initial = {"bev_min_length_m": ckpt.morphology.bev_min_length_m,
+                        "border_min_length_m": ckpt.morphology.border_min_length_m,
+                        "border_edge_low": ckpt.thresholds.border.low
+                        if ckpt.thresholds.border.enabled else 0.0,
                         **dataclasses.asdict(ckpt.line_fit)}
 
     def _frame(self, f, planes, H, view) -> _Frame:
@@ -173,13 +181,19 @@ class DetectionScorer:
         return out
 
     def set_head(self, **changes) -> None:
-        """Score with other head settings: ``bev_min_length_m`` (morphology) or any
+        """Score with other head settings: ``bev_min_length_m`` or ``border_min_length_m``
+        (morphology), ``border_edge_low`` (the ``border`` band's low edge; 0: off) or any
         ``LineFitParams`` field."""
-        m, lf = self.ckpt.morphology, self.ckpt.line_fit
-        if "bev_min_length_m" in changes:
-            m = dataclasses.replace(m, bev_min_length_m=changes.pop("bev_min_length_m"))
+        m, lf, th = self.ckpt.morphology, self.ckpt.line_fit, self.ckpt.thresholds
+        for key in ("bev_min_length_m", "border_min_length_m"):
+            if key in changes:
+                m = dataclasses.replace(m, **{key: changes.pop(key)})
+        if "border_edge_low" in changes:
+            low = float(changes.pop("border_edge_low"))
+            th = dataclasses.replace(th, border=Band(low if low > 0 else th.border.low,
+                                                     255.0, low > 0))
         lf = dataclasses.replace(lf, **changes)
-        self.ckpt = dataclasses.replace(self.ckpt, morphology=m, line_fit=lf)
+        self.ckpt = dataclasses.replace(self.ckpt, morphology=m, line_fit=lf, thresholds=th)
         self.len_px = bev_length_px(self.ckpt)
 
     def bev(self, frame: _Frame, th) -> np.ndarray:
@@ -192,7 +206,28 @@ class DetectionScorer:
                                          borderMode=cv2.BORDER_CONSTANT)
             frame.cache_key, frame.cache = key, (warped >= 128).astype(np.uint8)
         bev = frame.cache
-        return bev_length_filter(bev, self.len_px) if self.len_px > 1 else bev
+        bev = bev_length_filter(bev, self.len_px) if self.len_px > 1 else bev
+        b = self.ckpt.thresholds.border
+        if not (b.enabled and self.has_edge_plane):
+            return bev
+        return pack(bev, self.border_bev(frame))
+
+    def border_bev(self, frame: _Frame) -> np.ndarray:
+        """The road-border pixels (lanetorch.threshold.border) of a frame in the
+        bird's-eye view, 0/1, after their length filter."""
+        b, k = self.ckpt.thresholds.border, border_length_px(self.ckpt)
+        key = (b.low, b.high, k)
+        if frame.border_key != key:
+            lo, hi = int(np.ceil(b.low)), int(np.floor(b.high))
+            m = (cv2.inRange(frame.planes["edge"], max(lo, 0), min(hi, 255)) >> 7) & self.roi
+            wb, hb = self.ckpt.bev_size
+            warped = cv2.warpPerspective(m * np.uint8(255), frame.H, (wb, hb),
+                                         flags=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT)
+            border = (warped >= 128).astype(np.uint8)
+            frame.border_key = key
+            frame.border = bev_length_filter(border, k) if k > 1 else border
+        return frame.border
 
     def frame_score(self, frame: _Frame, th) -> float:
         ck = self.ckpt
@@ -298,6 +333,11 @@ HEAD_OPTIONS = {"bev_min_length_m": (0.0, 0.25, 0.5, 1.0),
                 "base_peak_share": (0.05, 0.1, 0.2, 0.5),
                 "pair_rank_cost_m": (0.0, 0.25, 0.5, 1.0),
                 "near_weight_power": (0.0, 1.0, 2.0)}
+# with the edge filter's plane: whether the road's borders without paint are looked for
+# where the paint gives no lane of a plausible width (lanetorch.threshold.border), at
+# which step (0: off), and how far along the road they must run
+BORDER_OPTIONS = {"border_edge_low": (0.0, 15.0, 25.0),
+                  "border_min_length_m": (1.0, 2.0, 4.0)}
 
 
 def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
@@ -308,13 +348,15 @@ def tune_for_detection(th, scorer: DetectionScorer, candidates: tuple[str, ...],
     """Coordinate search on the detection score: each candidate band in turn is switched
     on or off, or has its low or high edge moved by one of ``steps`` (0-255 levels; hue
     by half), and each head setting of ``head_options`` (default :data:`HEAD_OPTIONS`)
+    (and, where the frames carry the edge filter's plane, :data:`BORDER_OPTIONS`)
     tries its values, keeping the best change that gains at least ``min_gain``; up to
     ``sweeps`` rounds, and only where none of ``folds`` contiguous blocks of the frames
     gets worse (:class:`_Judge`: a search on a few dozen frames otherwise learns their
     accidents). Returns the thresholds, the head settings chosen and the trace
     [(band or setting, change, score)]."""
     th = copy.deepcopy(th)
-    head_options = HEAD_OPTIONS if head_options is None else head_options
+    if head_options is None:
+        head_options = {**HEAD_OPTIONS, **(BORDER_OPTIONS if scorer.has_edge_plane else {})}
     head: dict = {}
     best_scores = scorer.scores(th)
     judge = _Judge(len(best_scores), folds, min_gain)

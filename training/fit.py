@@ -99,6 +99,8 @@ def parameter_summary(ckpt: Checkpoint) -> dict:
     th = ckpt.thresholds
     bands = {n: [getattr(th, n).low, getattr(th, n).high]
              for n in BAND_RANGES if getattr(th, n).enabled}
+    if th.border.enabled:   # beside the lane binary (lanetorch.threshold.border)
+        bands["border"] = [th.border.low, th.border.high]
     return {"thresholds": bands, "camera": dict(ckpt.camera or {}),
             "src_points": np.round(ckpt.src_points, 2).tolist()}
 
@@ -446,9 +448,12 @@ class Fitter:
             b = getattr(tuned, n)
             setattr(th, n, Band(round(b.low, 3), round(b.high, 3), b.enabled))
         morphology, line_fit = ckpt.morphology, ckpt.line_fit
-        if "bev_min_length_m" in head:
-            morphology = dataclasses.replace(morphology,
-                                             bev_min_length_m=head.pop("bev_min_length_m"))
+        for key in ("bev_min_length_m", "border_min_length_m"):
+            if key in head:
+                morphology = dataclasses.replace(morphology, **{key: head.pop(key)})
+        if "border_edge_low" in head:
+            low = float(head.pop("border_edge_low"))
+            th.border = Band(low if low > 0 else th.border.low, 255.0, low > 0)
         line_fit = dataclasses.replace(line_fit, **head)
         return dataclasses.replace(ckpt, thresholds=th, morphology=morphology,
                                    line_fit=line_fit)

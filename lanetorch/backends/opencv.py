@@ -33,6 +33,7 @@ import numpy as np
 
 from lanetorch.checkpoint import Checkpoint
 from lanetorch.geometry.perspective import source_positions
+from lanetorch.threshold.border import border_enabled, border_length_px
 from lanetorch.threshold.edge import edge_strength_np
 from lanetorch.threshold.gradient_scale import mean_window, step_gain
 from lanetorch.threshold.marking import checkpoint_windows, marking_strength_np
@@ -72,8 +73,10 @@ class OpenCVBackend:
         # relative gradient: step in percent of the local level (threshold/gradient.py)
         k = mean_window(t.sobel_kernel)
         self._box_area, self._relative_gain = k * k, 100.0 / step_gain(t.sobel_kernel)
+        self._border = border_enabled(ckpt)
+        self._border_len_px = border_length_px(ckpt)
         self._metric_groups = checkpoint_windows(ckpt) \
-            if t.marking.enabled or t.edge.enabled else []
+            if t.marking.enabled or t.edge.enabled or self._border else []
         # the same source positions as the torch warp (beyond the horizon: far outside)
         map_x, map_y = source_positions(ckpt.image_to_bev, self.bev_size)
         roi = roi_mask_u8(self.image_size, ckpt.roi)
@@ -191,9 +194,10 @@ class OpenCVBackend:
         return cv2.boxFilter(grey, cv2.CV_32F, (k, k), normalize=False,
                              borderType=cv2.BORDER_REFLECT_101)
 
-    def metric_mask(self, bgr: np.ndarray, name: str) -> np.ndarray:
+    def metric_mask(self, bgr: np.ndarray, name: str, band=None) -> np.ndarray:
         """The ``marking`` (:mod:`threshold.marking`) or ``edge`` (:mod:`threshold.edge`)
-        band on the work window (uint8 0/1)."""
+        band on the work window (uint8 0/1); ``band``: another band on that filter (the
+        ``border`` band on the edge filter)."""
         x0, y0, x1, y1 = self._crop
         t = self.ckpt.thresholds
         grey = self._grey(bgr)
@@ -201,10 +205,10 @@ class OpenCVBackend:
         q = strength(grey, self._metric_groups, t.dark_offset, rows=(y0, y1), cols=(x0, x1))
         # floor(q) in [low, high], as the torch op
         q = np.floor(q, out=q)
-        b = getattr(t, name)
+        b = getattr(t, name) if band is None else band
         lo, hi = _ceil_f32(b.low), np.float32(np.floor(np.float32(b.high)))
         mask = cv2.inRange(q, float(lo), float(hi)) >> 7
-        if name == "marking" and t.marking_s.enabled:
+        if name == "marking" and band is None and t.marking_s.enabled:
             hls = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HLS)
             mask &= _channel_band(hls, 2, t.marking_s.low, t.marking_s.high) >> 7
         return mask
@@ -273,28 +277,47 @@ class OpenCVBackend:
             raise ValueError(f"frame {bgr.shape} {bgr.dtype} does not match the checkpoint's "
                              f"{w}x{h} BGR uint8")
 
+    def border_mask(self, bgr: np.ndarray) -> np.ndarray:
+        """The ``border`` band (:mod:`lanetorch.threshold.border`) on the work window,
+        inside the region of interest (uint8 0/1)."""
+        m = self.metric_mask(bgr, "edge", self.ckpt.thresholds.border)
+        return m if self._roi_all else m & self._roi
+
+    def _warp_mask(self, m: np.ndarray, dst: np.ndarray) -> None:
+        """Warp a work-window 0/1 mask into the bird's-eye ``dst`` (Hb, Wb) uint8 0/1."""
+        wb, hb = self.bev_size
+        # 0/255 so the 8-bit bilinear result can be cut at the midpoint (>= 0.5)
+        if self._crop_homography is not None:
+            bev = cv2.warpPerspective(m * np.uint8(255), self._crop_homography, (wb, hb),
+                                      flags=cv2.INTER_LINEAR,
+                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        else:
+            bev = cv2.remap(m * np.uint8(255), *self._crop_maps, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        cv2.threshold(bev, 127, 1, cv2.THRESH_BINARY, dst=dst)
+        doubt = cv2.inRange(bev, 128 - _REMAP_DOUBT_LEVELS, 128 + _REMAP_DOUBT_LEVELS)
+        if cv2.countNonZero(doubt):
+            where = np.flatnonzero(doubt.ravel().view(bool))
+            dst.ravel()[where] = self._exact.sample(m, where) >= 0.5
+
     def binary_bev(self, frames_bgr: list[np.ndarray]) -> np.ndarray:
-        """Binary bird's-eye views (B, Hb, Wb) uint8 in {0, 1}."""
+        """Binary bird's-eye views (B, Hb, Wb) uint8: the lane binary in {0, 1}, with the
+        border pixels as bit 1 where the checkpoint has them
+        (:mod:`lanetorch.threshold.border`)."""
         wb, hb = self.bev_size
         out = np.empty((len(frames_bgr), hb, wb), np.uint8)
+        border = np.empty((hb, wb), np.uint8) if self._border else None
         for i, bgr in enumerate(frames_bgr):
             self._check(bgr)
-            m = self._window_binary(self.condition(bgr))
-            # 0/255 so the 8-bit bilinear result can be cut at the midpoint (>= 0.5)
-            if self._crop_homography is not None:
-                bev = cv2.warpPerspective(m * np.uint8(255), self._crop_homography, (wb, hb),
-                                          flags=cv2.INTER_LINEAR,
-                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            else:
-                bev = cv2.remap(m * np.uint8(255), *self._crop_maps, cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            cv2.threshold(bev, 127, 1, cv2.THRESH_BINARY, dst=out[i])
-            doubt = cv2.inRange(bev, 128 - _REMAP_DOUBT_LEVELS, 128 + _REMAP_DOUBT_LEVELS)
-            if cv2.countNonZero(doubt):
-                where = np.flatnonzero(doubt.ravel().view(bool))
-                out[i].ravel()[where] = self._exact.sample(m, where) >= 0.5
+            bgr = self.condition(bgr)
+            self._warp_mask(self._window_binary(bgr), out[i])
             if self._bev_len_px > 1:
                 out[i] = bev_length_filter(out[i], self._bev_len_px)
+            if border is not None:
+                self._warp_mask(self.border_mask(bgr), border)
+                if self._border_len_px > 1:
+                    border = bev_length_filter(border, self._border_len_px)
+                out[i] |= border << 1
         return out
 
     def warp(self, frame_bgr: np.ndarray) -> np.ndarray:

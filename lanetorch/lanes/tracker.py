@@ -31,6 +31,7 @@ from lanetorch.lanes.line_fit import (
     row_weights,
     sliding_window_fit,
 )
+from lanetorch.threshold.border import split as split_border
 
 # a worn line taken for a lane (``LineFitParams.infer_snap_m``) must have this share of
 # ``min_lane_pixels`` and span this share of the view's rows: scraps of paint along the
@@ -137,7 +138,31 @@ class LaneTracker:
     def _check(self, fit: LineFit) -> str:
         return sanity_check(fit, self.params, self.bev_size, self.mpp, self.camera_height_m)
 
-    def _fresh_search(self, binary: np.ndarray) -> tuple[LineFit, str]:
+    def _fresh_search(self, binary: np.ndarray,
+                      with_border: np.ndarray | None = None) -> tuple[LineFit, str]:
+        """:meth:`_search` on the lane binary; with ``with_border`` (the lane binary and the
+        road-border pixels, :mod:`lanetorch.threshold.border`) also on that, whose lanes
+        are taken where they pass the checks and the paint's do not, or their width is
+        nearer the expected lane width by ``border_width_gain_m``."""
+        fit, reason = self._search(binary)
+        self.on_border = False
+        miss = None if reason else self._width_miss_m(fit)
+        if with_border is None or (miss is not None and miss <= self.params.border_width_gain_m):
+            return fit, reason      # (no width can be nearer by the gain)
+        alt, alt_reason = self._search(with_border)
+        if alt_reason:
+            return fit, reason
+        if reason or self._width_miss_m(alt) + self.params.border_width_gain_m < miss:
+            self.on_border = True
+            return alt, ""
+        return fit, reason
+
+    def _width_miss_m(self, fit: LineFit) -> float:
+        """How far a pair's width, a quarter of the view up from its bottom, is from the
+        expected lane width (:meth:`_pair_cost` of the nearest pair)."""
+        return self._pair_cost(fit, 0)
+
+    def _search(self, binary: np.ndarray) -> tuple[LineFit, str]:
         """Sliding windows from the histogram's candidate bases, nearest pairs first; the
         first pair that passes the checks (with ``pair_rank_cost_m``: the passing pair of
         the best :meth:`_pair_cost`), else the nearest pair's fit and reason."""
@@ -260,6 +285,7 @@ class LaneTracker:
         self.widths: deque[np.ndarray] = deque(maxlen=self.params.n_average)
         self.last_fit: LineFit | None = None
         self.frames_since_good = 0
+        self.on_border = False     # the last fresh search took the lanes with the borders
 
     def _support(self) -> tuple:
         """Per lane the rows the averaged fits saw it on, together (an average of fits
@@ -275,14 +301,18 @@ class LaneTracker:
         return result
 
     def update(self, binary: np.ndarray) -> TrackResult:
-        """Track lanes in a (Hb, Wb) 0/1 uint8 bird's-eye image."""
+        """Track lanes in a (Hb, Wb) uint8 bird's-eye image: the lane binary 0/1, with the
+        road-border pixels as bit 1 where there are any (:mod:`lanetorch.threshold.border`)."""
+        binary, with_border = split_border(binary)
         fit, reason = None, ""
         if self.last_fit is not None and self.frames_since_good == 0:
-            fit = lookahead_fit(binary, self.last_fit, self.params, self.width_slope_px,
+            # the last lanes rested on a border: look for it again where it is
+            source = with_border if self.on_border and with_border is not None else binary
+            fit = lookahead_fit(source, self.last_fit, self.params, self.width_slope_px,
                                 self.weights)
             reason = self._check(fit)
         if fit is None or reason:
-            fit, reason = self._fresh_search(binary)
+            fit, reason = self._fresh_search(binary, with_border)
         if not reason:
             self.history.append((fit.left.coeffs, fit.right.coeffs, seen_rows(fit)))
             self.last_fit = fit

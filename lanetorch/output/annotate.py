@@ -159,22 +159,29 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
     return out
 
 
+BORDER_GREY = 110   # road-border pixels (lanetorch.threshold.border), under the paint's white
 LEGEND = (("search window", WINDOW_BGR), ("left lane pixels", LEFT_BGR),
           ("right lane pixels", RIGHT_BGR), ("fitted lane", CURVE_BGR),
           ("other binary pixels", (255, 255, 255)))
+BORDER_LEGEND = (("road-border pixels", (BORDER_GREY,) * 3),)
+# bird's-eye values (bit 0 paint, bit 1 border) -> grey level
+_BEV_LUT = np.full(256, 255, np.uint8)
+_BEV_LUT[0], _BEV_LUT[2] = 0, BORDER_GREY
 
 
 @functools.lru_cache(maxsize=8)
-def legend_patch(bev_width: int) -> np.ndarray:
+def legend_patch(bev_width: int, border: bool = False) -> np.ndarray:
     """The bird's-eye picture's legend, (h, w, 3) BGR on a dark box, sized for a view
-    ``bev_width`` pixels wide (drawn once per size, pasted on every frame)."""
+    ``bev_width`` pixels wide (drawn once per size, pasted on every frame); ``border``:
+    with the road-border pixels' entry."""
+    entries = LEGEND + (BORDER_LEGEND if border else ())
     scale = 0.33 if bev_width < 320 else 0.4
     font = cv2.FONT_HERSHEY_SIMPLEX
-    sizes = [cv2.getTextSize(t, font, scale, 1)[0] for t, _ in LEGEND]
+    sizes = [cv2.getTextSize(t, font, scale, 1)[0] for t, _ in entries]
     step, swatch, pad = max(s[1] for s in sizes) + 5, 12, 4
     w = min(bev_width, pad * 3 + swatch + max(s[0] for s in sizes))
-    patch = np.full((pad * 2 + step * len(LEGEND) - 5, w, 3), 40, np.uint8)
-    for i, ((text, colour), (_, th)) in enumerate(zip(LEGEND, sizes, strict=True)):
+    patch = np.full((pad * 2 + step * len(entries) - 5, w, 3), 40, np.uint8)
+    for i, ((text, colour), (_, th)) in enumerate(zip(entries, sizes, strict=True)):
         y = pad + step * i
         cv2.rectangle(patch, (pad, y), (pad + swatch, y + th), colour,
                       1 if text == "search window" else -1)
@@ -190,7 +197,8 @@ def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
     ``out`` if given), with a legend at the bottom centre (between the lanes, where the
     road ahead of the car is usually empty)."""
     hb, wb = binary_bev.shape
-    out = cv2.cvtColor(binary_bev.astype(np.uint8) * np.uint8(255), cv2.COLOR_GRAY2BGR,
+    border = bool(binary_bev.max(initial=0) > 1)
+    out = cv2.cvtColor(cv2.LUT(binary_bev.astype(np.uint8), _BEV_LUT), cv2.COLOR_GRAY2BGR,
                        dst=out)
     fit = result.fit
     pixels = out.reshape(-1, 3)  # flat indices: one gather instead of two
@@ -204,7 +212,7 @@ def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
         if coeffs is not None:
             cv2.polylines(out, [_curve(coeffs, hb, support=support).round()
                                 .astype(np.int32)], False, CURVE_BGR, 2)
-    legend = legend_patch(wb)
+    legend = legend_patch(wb, border)
     lh, lw = legend.shape[:2]
     if lh < hb // 2:
         x0 = (wb - lw) // 2

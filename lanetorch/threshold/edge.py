@@ -78,11 +78,12 @@ class EdgeThreshold(torch.nn.Module):
         torch.Size([1, 1, 375, 1242])
     """
 
-    def __init__(self, ckpt):
+    def __init__(self, ckpt, band=None):
         super().__init__()
         th = ckpt.thresholds
-        self.low = torch.nn.Parameter(torch.tensor(float(th.edge.low)))
-        self.high = torch.nn.Parameter(torch.tensor(float(th.edge.high)))
+        b = th.edge if band is None else band   # another band on the filter: ``border``
+        self.low = torch.nn.Parameter(torch.tensor(float(b.low)))
+        self.high = torch.nn.Parameter(torch.tensor(float(b.high)))
         self.groups = checkpoint_windows(ckpt)
         self.dark_offset, self.temperature = th.dark_offset, th.temperature
 

@@ -36,6 +36,10 @@ class LaneBinary(nn.Module):
         self.marking = MarkingThreshold(ckpt) if self.use_marking else None
         self.use_edge = ckpt.thresholds.edge.enabled
         self.edge = EdgeThreshold(ckpt) if self.use_edge else None
+        # the road borders without paint, kept apart (lanetorch.threshold.border)
+        self.use_border = ckpt.thresholds.border.enabled
+        self.border_edge = EdgeThreshold(ckpt, ckpt.thresholds.border) \
+            if self.use_border else None
         self.region = RegionOfInterest(ckpt.image_size, ckpt.roi)
         self.noise = RemoveNoise(ckpt.morphology.open_kernel_px, ckpt.morphology.min_blob_px)
 
@@ -67,3 +71,11 @@ class LaneBinary(nn.Module):
             raise ValueError(f"frame size {tuple(binary.shape[-2:][::-1])} does not match the "
                              f"region of interest {tuple(self.roi.shape[-2:][::-1])}")
         return self.noise(self.region(binary), mode)
+
+    def border(self, rgb: torch.Tensor, mode: str = "hard") -> torch.Tensor:
+        """RGB (B, 3, H, W) -> the ``border`` band (B, 1, H, W) inside the region of
+        interest (:mod:`lanetorch.threshold.border`; not denoised: its length filter in
+        the bird's-eye view does that); zeros where the checkpoint has none."""
+        if not self.use_border:
+            return torch.zeros_like(rgb[:, :1])
+        return self.region(self.border_edge(rgb, mode))

@@ -465,7 +465,7 @@ class RoadCalibrator:
 
 def _bands(th: Thresholds) -> dict:
     return {n: [round(getattr(th, n).low, 2), round(getattr(th, n).high, 2)]
-            for n in ("gradient", "marking", "edge", "color", "white_l", "yellow_h")
+            for n in ("gradient", "marking", "edge", "color", "white_l", "yellow_h", "border")
             if getattr(th, n).enabled}
 
 
