@@ -9,7 +9,9 @@ reference: sliding windows + the N-frame average; lanetorch: the tracker with lo
 and sanity checks) and the annotated frame (lanetorch also draws the bird's-eye picture
 and builds the lane record). Frames are synthetic highway frames (``synthetic_data``,
 KITTI camera) plus the real snow frame when ``../shared/data`` is present.
-Also timed: the image ops alone (binary bird's-eye view) of each.
+Also timed: the image ops alone (binary bird's-eye view) of each. With road borders
+(``thresholds.border``) the ops rows compute them for every frame; the detector only for
+the frames whose paint leaves the head in doubt (it prints how many).
 
 Peak memory: each contestant runs once more in its own subprocess; the figure is the
 peak resident memory while it is built and runs over the frames, above the resident
@@ -86,13 +88,24 @@ def make_runner(name: str, ckpt, batch_size: int):
                 det.backend.binary_bev(frames[i:i + batch_size])
         return run_ops
 
+    # road borders (lanetorch.threshold.border) come on demand: count the frames that ask
+    compute_border = det.backend.border_bev
+
+    def counted_border(frame):
+        run_det.border_frames += 1
+        return compute_border(frame)
+
+    det.backend.border_bev = counted_border
+
     def run_det(frames):
         det.reset()
+        run_det.border_frames = 0
         for i in range(0, len(frames), batch_size):
             for r in det.process(frames[i:i + batch_size]):
                 # built on first access: the whole per-frame job is timed
                 r.record, r.annotated_bgr, r.birdseye_bgr  # noqa: B018
 
+    run_det.border_frames = 0
     return run_det
 
 
@@ -195,6 +208,11 @@ def main(argv=None) -> int:
         ratios["torch_ops / reference_ops"] = fps["torch_ops"] / fps["reference_ops"]
     for k, v in ratios.items():
         print(f"ratio {k:32s} {v:6.2f}")
+    if ckpt.thresholds.border.enabled:
+        n_border = runners["lanetorch_opencv"].border_frames
+        print(f"road borders: the detector computed them for {n_border} of {len(frames)} "
+              "frames (where the paint left the head in doubt); the _ops rows compute "
+              "them for every frame")
     result = {"frames": len(frames), "rounds": a.rounds, "threads": THREADS,
               "fps": {k: round(v, 2) for k, v in fps.items()},
               "ratios": {k: round(v, 3) for k, v in ratios.items()}}

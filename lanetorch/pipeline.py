@@ -23,6 +23,7 @@ from lanetorch.lanes.tracker import LaneTracker, TrackResult
 from lanetorch.output.annotate import annotate_frame, birdseye_picture
 from lanetorch.output.failures import UNABLE
 from lanetorch.output.records import frame_record
+from lanetorch.threshold.border import LazyBorders, border_enabled
 
 # frames this many pixels off the checkpoint's size in each axis are the same camera
 # through an encoder's rounding: padded or cropped, not refused
@@ -31,9 +32,10 @@ ENCODER_SLACK_PX = 2
 
 class FrameResult:
     """One frame's result: the tracked lanes (``track``), the binary bird's-eye view
-    (``binary_bev``, (Hb, Wb) uint8: 1 the lane binary, 2 road-border pixels,
-    :mod:`lanetorch.threshold.border`) and, built on first access, the lane ``record``
-    and the pictures ``annotated_bgr`` (the input frame's size) and ``birdseye_bgr``.
+    (``binary_bev``, (Hb, Wb) uint8: 1 the lane binary, 2 road-border pixels where the
+    head looked at them, :mod:`lanetorch.threshold.border`) and, built on first access,
+    the lane ``record`` and the pictures ``annotated_bgr`` (the input frame's size) and
+    ``birdseye_bgr``.
 
     Each is built once, when first asked for: callers that need only the record
     (evaluation, fitting) skip the drawing, and a bag run draws straight into its writer's
@@ -144,9 +146,9 @@ class TorchBackend:
         return denoise(rgb, self.ckpt.denoise)
 
     @torch.no_grad()
-    def binary_bev(self, frames_bgr: list[np.ndarray]) -> np.ndarray:
+    def binary_bev(self, frames_bgr: list[np.ndarray], with_border: bool = True) -> np.ndarray:
         from lanetorch.io.frames import bgr_to_tensor
-        from lanetorch.threshold.border import border_length_px, pack
+        from lanetorch.threshold.border import pack
         from lanetorch.threshold.morphology import bev_length_filter, bev_length_px
 
         rgb = self.condition(bgr_to_tensor(frames_bgr))
@@ -155,15 +157,31 @@ class TorchBackend:
         k = bev_length_px(self.ckpt)
         if k > 1:
             out = np.stack([bev_length_filter(np.ascontiguousarray(m), k) for m in out])
-        if self.binary.use_border:
-            border = (self.perspective(self.binary.border(rgb, "hard"))[:, 0] >= 0.5)
-            border = border.to(torch.uint8).numpy()
-            k = border_length_px(self.ckpt)
-            if k > 1:
-                border = np.stack([bev_length_filter(np.ascontiguousarray(m), k)
-                                   for m in border])
-            out = pack(out, border)
+        if self.binary.use_border and with_border:
+            out = pack(out, self._border_bev(rgb))
         return out
+
+    @torch.no_grad()
+    def border_bev(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """The road-border pixels of one BGR uint8 frame in the bird's-eye view, (Hb, Wb)
+        uint8 0/1 (zeros when the checkpoint has none)."""
+        from lanetorch.io.frames import bgr_to_tensor
+
+        if not self.binary.use_border:
+            wb, hb = self.ckpt.bev_size
+            return np.zeros((hb, wb), np.uint8)
+        return self._border_bev(self.condition(bgr_to_tensor([frame_bgr])))[0]
+
+    def _border_bev(self, rgb: torch.Tensor) -> np.ndarray:
+        from lanetorch.threshold.border import border_length_px
+        from lanetorch.threshold.morphology import bev_length_filter
+
+        border = (self.perspective(self.binary.border(rgb, "hard"))[:, 0] >= 0.5)
+        border = border.to(torch.uint8).numpy()
+        k = border_length_px(self.ckpt)
+        if k > 1:
+            border = np.stack([bev_length_filter(np.ascontiguousarray(m), k) for m in border])
+        return border
 
 
 def make_backend(name: str, ckpt: Checkpoint):
@@ -254,11 +272,19 @@ class LaneDetector:
         if not prepared:
             return []
         frames = [f for f, _ in prepared]
-        bevs = self.backend.binary_bev(frames)
+        # road borders on demand: only the frames whose paint leaves the head in doubt pay
+        # for them (lanetorch.threshold.border)
+        lazy = border_enabled(self.ckpt)
+        bevs = self.backend.binary_bev(frames, with_border=not lazy)
         results = []
         for original, (frame, padded), bev, source in zip(frames_bgr, prepared, bevs, sources,
                                                           strict=True):
-            track = self.tracker.update(bev)
+            if lazy:
+                borders = LazyBorders(bev, lambda f=frame: self.backend.border_bev(f))
+                track = self.tracker.update(bev, borders)
+                bev = borders.packed()   # the bird's-eye picture shows the borders looked at
+            else:
+                track = self.tracker.update(bev)
             if not track.detected and not self._failing and not self.quiet:
                 print(f"{UNABLE}: {source}: {track.reason or 'no reason given'}",
                       file=sys.stderr)

@@ -14,8 +14,8 @@ from lanetorch.backends.opencv import OpenCVBackend
 from lanetorch.checkpoint import Band, load_preset
 from lanetorch.lanes.tracker import LaneTracker
 from lanetorch.output.annotate import BORDER_GREY, birdseye_picture
-from lanetorch.pipeline import TorchBackend
-from lanetorch.threshold.border import BORDER, PAINT, pack, split
+from lanetorch.pipeline import LaneDetector, TorchBackend
+from lanetorch.threshold.border import BORDER, PAINT, LazyBorders, pack, split
 from training.handset import real_road_head
 
 BEV = (400, 482)
@@ -91,6 +91,64 @@ def test_a_lane_put_at_the_width_is_not_moved_onto_a_border():
     # (on KITTI a kerb step there is as often a gutter or a shadow as the border)
     paint, kerb = _lines(-1.65), _lines(1.65)
     assert _track(pack(paint, kerb)).inferred == "right"
+
+
+def _lazy(paint: np.ndarray, border: np.ndarray) -> tuple[LazyBorders, list]:
+    calls: list = []
+    return LazyBorders(paint, lambda: calls.append(1) or border), calls
+
+
+def test_borders_on_demand_are_computed_only_where_the_head_turns_to_them():
+    params = real_road_head(infer_width_m=3.3, lane_width_m=(2.2, 5.5))
+    # paint of a plausible width: the borders are never computed, the lanes are the paint's
+    paint, step = _lines(-1.65, 1.65), _lines(1.15)
+    lazy, calls = _lazy(paint, step)
+    res = LaneTracker(params, BEV, MPP, HEIGHT_M).update(paint, lazy)
+    assert res.status == "fitted" and calls == [] and not lazy.computed
+    assert np.array_equal(lazy.packed(), paint)
+    # the wall beyond the pavement: computed once, and the lanes are those of the packed
+    # image with all borders
+    paint, kerb = _lines(-1.65, 3.3), _lines(1.65)
+    tracker = LaneTracker(params, BEV, MPP, HEIGHT_M)
+    lazy, calls = _lazy(paint, kerb)
+    res = tracker.update(paint, lazy)
+    eager = _track(pack(paint, kerb))
+    assert calls == [1] and np.array_equal(lazy.packed(), pack(paint, kerb))
+    assert np.allclose(res.right, eager.right) and np.allclose(res.left, eager.left)
+    # the next frame's look-ahead rests on the border it came from: asked for again
+    lazy, calls = _lazy(paint, kerb)
+    nxt = tracker.update(paint, lazy)
+    assert calls == [1] and nxt.fit.method == "lookahead"
+    assert abs(_x_bottom_m(nxt.right) - 1.65) < 0.1
+
+
+def test_the_detector_computes_borders_on_demand_with_the_same_lanes():
+    """``LaneDetector`` (what ``lanetorch detect`` runs) computes the road borders only for
+    the frames that need them; on real KITTI frames its lanes are those of the bird's-eye
+    images carrying all the borders."""
+    ckpt = load_preset("kitti")
+    assert ckpt.thresholds.border.enabled
+    folder = shared_path("kitti_road", "training", "image_2")
+    frames = [cv2.imread(str(folder / f"um_{i:06d}.png")) for i in range(0, 48, 3)]
+    frames = [f for f in frames if f.shape[:2] == (375, 1242)]
+    det = LaneDetector(ckpt, quiet=True)
+    calls = []
+    compute = det.backend.border_bev
+    det.backend.border_bev = lambda f: calls.append(1) or compute(f)
+    lazy = det.process(frames)
+    tracker = LaneTracker(ckpt.line_fit, ckpt.bev_size, ckpt.metres_per_pixel,
+                          ckpt.camera["height_m"], ckpt.camera["z_near_m"])
+    packed = det.backend.binary_bev(frames)
+    eager = [tracker.update(b) for b in packed]
+    assert 0 < len(calls) < len(frames)
+    for r, e, b in zip(lazy, eager, packed, strict=True):
+        assert r.track.status == e.status and r.track.fit.method == e.fit.method
+        if e.detected:
+            assert np.allclose(r.track.left, e.left) and np.allclose(r.track.right, e.right)
+        # the bird's-eye picture carries the borders where they were looked at
+        assert np.array_equal(r.binary_bev & PAINT, b & PAINT)
+        assert not (r.binary_bev & BORDER).any() or np.array_equal(r.binary_bev, b)
+    assert sum(bool((r.binary_bev & BORDER).any()) for r in lazy) == len(calls)
 
 
 def test_the_birdseye_picture_shows_border_pixels_grey():

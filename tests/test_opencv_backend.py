@@ -35,7 +35,8 @@ GEM_FRAMES = [("mp1", "frames", "test.png"), ("mp1", "frames", "test_large.png")
 def _agreement(ckpt, frames):
     a = TorchBackend(ckpt).binary_bev(frames)
     b = OpenCVBackend(ckpt).binary_bev(frames)
-    assert a.shape == b.shape and b.dtype == np.uint8 and set(np.unique(b)) <= {0, 1}
+    # bit 0 the lane binary, bit 1 the road borders where the checkpoint has them
+    assert a.shape == b.shape and b.dtype == np.uint8 and set(np.unique(b)) <= {0, 1, 2, 3}
     return (a == b).mean(axis=(1, 2)), a
 
 

@@ -300,25 +300,39 @@ class OpenCVBackend:
             where = np.flatnonzero(doubt.ravel().view(bool))
             dst.ravel()[where] = self._exact.sample(m, where) >= 0.5
 
-    def binary_bev(self, frames_bgr: list[np.ndarray]) -> np.ndarray:
+    def binary_bev(self, frames_bgr: list[np.ndarray], with_border: bool = True) -> np.ndarray:
         """Binary bird's-eye views (B, Hb, Wb) uint8: the lane binary in {0, 1}, with the
-        border pixels as bit 1 where the checkpoint has them
-        (:mod:`lanetorch.threshold.border`)."""
+        border pixels as bit 1 where the checkpoint has them and ``with_border``
+        (:mod:`lanetorch.threshold.border`; else :meth:`border_bev` gives them)."""
         wb, hb = self.bev_size
         out = np.empty((len(frames_bgr), hb, wb), np.uint8)
-        border = np.empty((hb, wb), np.uint8) if self._border else None
         for i, bgr in enumerate(frames_bgr):
             self._check(bgr)
             bgr = self.condition(bgr)
             self._warp_mask(self._window_binary(bgr), out[i])
             if self._bev_len_px > 1:
                 out[i] = bev_length_filter(out[i], self._bev_len_px)
-            if border is not None:
-                self._warp_mask(self.border_mask(bgr), border)
-                if self._border_len_px > 1:
-                    border = bev_length_filter(border, self._border_len_px)
-                out[i] |= border << 1
+            if self._border and with_border:
+                out[i] |= self._border_bev(bgr) << 1
         return out
+
+    def border_bev(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """The road-border pixels (:mod:`lanetorch.threshold.border`) of one BGR uint8
+        frame in the bird's-eye view: (Hb, Wb) uint8 0/1 after their length filter (zeros
+        when the checkpoint has none)."""
+        self._check(frame_bgr)
+        if not self._border:
+            wb, hb = self.bev_size
+            return np.zeros((hb, wb), np.uint8)
+        return self._border_bev(self.condition(frame_bgr))
+
+    def _border_bev(self, bgr: np.ndarray) -> np.ndarray:
+        wb, hb = self.bev_size
+        border = np.empty((hb, wb), np.uint8)
+        self._warp_mask(self.border_mask(bgr), border)
+        if self._border_len_px > 1:
+            border = bev_length_filter(border, self._border_len_px)
+        return border
 
     def warp(self, frame_bgr: np.ndarray) -> np.ndarray:
         """Bird's-eye BGR uint8 (Hb, Wb, 3) of a frame, bilinear, black outside."""

@@ -14,6 +14,7 @@ Example:
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,16 +140,20 @@ class LaneTracker:
         return sanity_check(fit, self.params, self.bev_size, self.mpp, self.camera_height_m)
 
     def _fresh_search(self, binary: np.ndarray,
-                      with_border: np.ndarray | None = None) -> tuple[LineFit, str]:
-        """:meth:`_search` on the lane binary; with ``with_border`` (the lane binary and the
-        road-border pixels, :mod:`lanetorch.threshold.border`) also on that, whose lanes
-        are taken where they pass the checks and the paint's do not, or their width is
-        nearer the expected lane width by ``border_width_gain_m``."""
+                      with_border: Callable[[], np.ndarray | None]) -> tuple[LineFit, str]:
+        """:meth:`_search` on the lane binary; then, where that gives no lane or one off
+        the expected width by more than ``border_width_gain_m``, on ``with_border()`` (the
+        lane binary and the road-border pixels, :mod:`lanetorch.threshold.border`; None
+        when there are none), whose lanes are taken where they pass the checks and the
+        paint's do not, or their width is nearer the expected lane width by the gain."""
         fit, reason = self._search(binary)
         self.on_border = False
         miss = None if reason else self._width_miss_m(fit)
-        if with_border is None or (miss is not None and miss <= self.params.border_width_gain_m):
+        if miss is not None and miss <= self.params.border_width_gain_m:
             return fit, reason      # (no width can be nearer by the gain)
+        with_border = with_border()
+        if with_border is None:
+            return fit, reason
         alt, alt_reason = self._search(with_border)
         if alt_reason:
             return fit, reason
@@ -300,19 +305,26 @@ class LaneTracker:
                                            support_rows(result, h))
         return result
 
-    def update(self, binary: np.ndarray) -> TrackResult:
+    def update(self, binary: np.ndarray,
+               borders: Callable[[], np.ndarray | None] | None = None) -> TrackResult:
         """Track lanes in a (Hb, Wb) uint8 bird's-eye image: the lane binary 0/1, with the
-        road-border pixels as bit 1 where there are any (:mod:`lanetorch.threshold.border`)."""
+        road-border pixels as bit 1 where there are any (:mod:`lanetorch.threshold.border`).
+        Or the border pixels on demand: ``borders()`` gives the lane binary with them
+        (None: there are none), called only if the head turns to them
+        (:class:`lanetorch.threshold.border.LazyBorders`)."""
         binary, with_border = split_border(binary)
+        if borders is None:
+            borders = lambda: with_border  # noqa: E731
         fit, reason = None, ""
         if self.last_fit is not None and self.frames_since_good == 0:
             # the last lanes rested on a border: look for it again where it is
-            source = with_border if self.on_border and with_border is not None else binary
+            source = (borders() if self.on_border else None)
+            source = binary if source is None else source
             fit = lookahead_fit(source, self.last_fit, self.params, self.width_slope_px,
                                 self.weights)
             reason = self._check(fit)
         if fit is None or reason:
-            fit, reason = self._fresh_search(binary, with_border)
+            fit, reason = self._fresh_search(binary, borders)
         if not reason:
             self.history.append((fit.left.coeffs, fit.right.coeffs, seen_rows(fit)))
             self.last_fit = fit

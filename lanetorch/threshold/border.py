@@ -17,7 +17,10 @@ the painted lines first and turns to paint plus borders only where that gives a 
 a more plausible width (``LineFitParams.border_width_gain_m``) or none at all.
 
 Both go in one bird's-eye image: bit 0 (:data:`PAINT`) the lane binary, bit 1
-(:data:`BORDER`) the border pixels.
+(:data:`BORDER`) the border pixels. Or the border pixels come on demand
+(:class:`LazyBorders`): the detector computes them only for the frames where the head
+turns to them, so that frames whose paint gives a lane of plausible width do not pay for
+a second filter and warp (``lanetorch detect``'s default).
 
 Example:
     >>> import numpy as np
@@ -30,6 +33,8 @@ Example:
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -59,3 +64,41 @@ def split(binary: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     if binary.size == 0 or int(binary.max()) <= PAINT:
         return binary, None
     return binary & PAINT, (binary > 0).astype(np.uint8)
+
+
+class LazyBorders:
+    """The lane binary with a frame's road-border pixels, computed the first time they are
+    asked for.
+
+    Args:
+        paint: (Hb, Wb) uint8 0/1 lane binary of the frame.
+        compute: function of no arguments giving the frame's (Hb, Wb) uint8 0/1 border
+            pixels.
+
+    Example:
+        >>> calls = []
+        >>> lazy = LazyBorders(np.array([[1, 0]], np.uint8),
+        ...                    lambda: calls.append(1) or np.array([[0, 1]], np.uint8))
+        >>> lazy.packed().tolist(), len(calls)
+        ([[1, 0]], 0)
+        >>> lazy().tolist(), lazy.packed().tolist(), len(calls)
+        ([[1, 1]], [[1, 2]], 1)
+    """
+
+    def __init__(self, paint: np.ndarray, compute: Callable[[], np.ndarray]):
+        self.paint, self._compute = paint, compute
+        self.border: np.ndarray | None = None
+
+    @property
+    def computed(self) -> bool:
+        return self.border is not None
+
+    def __call__(self) -> np.ndarray | None:
+        """The lane binary with the border pixels (0/1); None when there are none."""
+        if self.border is None:
+            self.border = self._compute()
+        return split(pack(self.paint, self.border))[1]
+
+    def packed(self) -> np.ndarray:
+        """:func:`pack` of the lane binary and the border pixels if they were computed."""
+        return self.paint if self.border is None else pack(self.paint, self.border)
