@@ -122,16 +122,17 @@ def test_borders_on_demand_are_computed_only_where_the_head_turns_to_them():
     assert abs(_x_bottom_m(nxt.right) - 1.65) < 0.1
 
 
-def test_the_detector_computes_borders_on_demand_with_the_same_lanes():
+@pytest.mark.parametrize("backend,step", [("opencv", 3), ("torch", 12)])
+def test_the_detector_computes_borders_on_demand_with_the_same_lanes(backend, step):
     """``LaneDetector`` (what ``lanetorch detect`` runs) computes the road borders only for
     the frames that need them; on real KITTI frames its lanes are those of the bird's-eye
     images carrying all the borders."""
     ckpt = load_preset("kitti")
     assert ckpt.thresholds.border.enabled
     folder = shared_path("kitti_road", "training", "image_2")
-    frames = [cv2.imread(str(folder / f"um_{i:06d}.png")) for i in range(0, 48, 3)]
+    frames = [cv2.imread(str(folder / f"um_{i:06d}.png")) for i in range(0, 48, step)]
     frames = [f for f in frames if f.shape[:2] == (375, 1242)]
-    det = LaneDetector(ckpt, quiet=True)
+    det = LaneDetector(ckpt, backend=backend, quiet=True)
     calls = []
     compute = det.backend.border_bev
     det.backend.border_bev = lambda f: calls.append(1) or compute(f)

@@ -140,9 +140,9 @@ class LaneTracker:
         return sanity_check(fit, self.params, self.bev_size, self.mpp, self.camera_height_m)
 
     def _fresh_search(self, binary: np.ndarray,
-                      with_border: Callable[[], np.ndarray | None]) -> tuple[LineFit, str]:
+                      borders: Callable[[], np.ndarray | None]) -> tuple[LineFit, str]:
         """:meth:`_search` on the lane binary; then, where that gives no lane or one off
-        the expected width by more than ``border_width_gain_m``, on ``with_border()`` (the
+        the expected width by more than ``border_width_gain_m``, on ``borders()`` (the
         lane binary and the road-border pixels, :mod:`lanetorch.threshold.border`; None
         when there are none), whose lanes are taken where they pass the checks and the
         paint's do not, or their width is nearer the expected lane width by the gain."""
@@ -151,7 +151,7 @@ class LaneTracker:
         miss = None if reason else self._width_miss_m(fit)
         if miss is not None and miss <= self.params.border_width_gain_m:
             return fit, reason      # (no width can be nearer by the gain)
-        with_border = with_border()
+        with_border = borders()
         if with_border is None:
             return fit, reason
         alt, alt_reason = self._search(with_border)
