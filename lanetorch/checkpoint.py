@@ -223,6 +223,12 @@ class LineFitParams:
     # the paint gave none: a kerb without a line is the lane's border, not the wall or the
     # hedge beyond the pavement
     border_width_gain_m: float = field(default=0.3, metadata=bounds(0.0, 10.0))
+    # where a fresh search (with the borders, if any) gives no lane or one off the expected
+    # width by more than border_width_gain_m, it is made again in the view sheared upright
+    # for the car's heading against the road, up to this much either way
+    # (lanetorch.lanes.heading: a lane change, 20 degrees off the road), and its lanes
+    # taken by the same rule; 0: off
+    max_heading_rad: float = field(default=0.0, metadata=bounds(0.0, 1.2))
 
 
 @dataclass

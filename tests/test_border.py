@@ -122,7 +122,7 @@ def test_borders_on_demand_are_computed_only_where_the_head_turns_to_them():
     assert abs(_x_bottom_m(nxt.right) - 1.65) < 0.1
 
 
-@pytest.mark.parametrize("backend,step", [("opencv", 3), ("torch", 12)])
+@pytest.mark.parametrize("backend,step", [("opencv", 3), ("torch", 8)])
 def test_the_detector_computes_borders_on_demand_with_the_same_lanes(backend, step):
     """``LaneDetector`` (what ``lanetorch detect`` runs) computes the road borders only for
     the frames that need them; on real KITTI frames its lanes are those of the bird's-eye
@@ -223,12 +223,15 @@ def _area_f(tmp_path, ckpt, name: str) -> tuple[float, list[float]]:
 def test_kitti_lanes_bounded_by_a_kerb_without_paint(tmp_path):
     """The shipped ``kitti`` preset with and without its road borders on four KITTI
     frames without a line on one side: with them the ego-lane area ends at the kerb
-    (F 0.81 today, every frame >= 0.68; 0.54 without, one frame with no lanes)."""
+    (F 0.80 today, every frame >= 0.62; 0.65 without. When ``kitti`` was fitted from an
+    older ``highway``, whose search did not weigh a pair's width against its rank out
+    from the centre, ``line_fit.pair_rank_cost_m``: 0.81 and 0.54, one frame with no
+    lanes)."""
     ckpt = load_preset("kitti")
     assert ckpt.thresholds.border.enabled
     plain = copy.deepcopy(ckpt)
     plain.thresholds.border.enabled = False
     f_border, frames = _area_f(tmp_path, ckpt, "border")
     f_plain, _ = _area_f(tmp_path, plain, "plain")
-    assert f_border >= 0.75 and f_border >= f_plain + 0.2, (f_border, f_plain, frames)
+    assert f_border >= 0.75 and f_border >= f_plain + 0.1, (f_border, f_plain, frames)
     assert min(frames) >= 0.6, frames

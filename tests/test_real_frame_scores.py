@@ -27,7 +27,8 @@ def _detect_and_eval(tmp_path, preset: str, images, labels, fmt: str) -> dict:
 
 def test_highway_fitted_on_synthetic_frames_finds_the_ego_lane_on_kitti(tmp_path):
     """Issue 12's target for the synthetic-only preset: ego-lane area pixel F >= 0.80 with
-    lanes in >= 90 % of the 48 KITTI road frames (0.880, 48 of 48 today; 0.865, 47 of 48
+    lanes in >= 90 % of the 48 KITTI road frames (0.901, 48 of 48 today; 0.880 before the
+    head searched lane changes in the view sheared for the car's heading, 0.865, 47 of 48,
     before its fit took the road borders)."""
     root = shared_path("kitti_road")
     s = _detect_and_eval(tmp_path, "highway", root / "training" / "image_2", root,
@@ -38,13 +39,14 @@ def test_highway_fitted_on_synthetic_frames_finds_the_ego_lane_on_kitti(tmp_path
 
 
 def test_kitti_fitted_on_kitti_keeps_its_in_sample_score(tmp_path):
-    """The ``kitti`` preset was fitted on these 48 frames: F 0.880 and lanes in all of
-    them today; below 0.87 its fit or the head has regressed."""
+    """The ``kitti`` preset was fitted on these 48 frames: F 0.906 and lanes in all of
+    them today (0.880 when it was fitted from an older ``highway``); below 0.89 its fit or
+    the head has regressed."""
     root = shared_path("kitti_road")
     s = _detect_and_eval(tmp_path, "kitti", root / "training" / "image_2", root,
                          "kitti-road")["kitti_road"]
     assert s["frames_with_lanes"] == 48, s
-    assert s["image"]["f"] >= 0.87, s["image"]
+    assert s["image"]["f"] >= 0.89, s["image"]
 
 
 def test_culane_preset_on_the_frames_it_was_not_fitted_on(tmp_path):
@@ -88,8 +90,9 @@ def test_highway_finds_lanes_in_the_assignments_bag_frames(tmp_path):
 def test_kitti_recipe_fitted_on_half_the_frames_holds_on_the_other_half(tmp_path):
     """The real-label fit on frames it did not see: the ``kitti`` recipe
     (``benchmarks/bench_eval.py: KITTI_RECIPE``) fitted on frames 0-23, scored on 24-47:
-    ego-lane area F 0.875 today (0.862 the other way round; issue 12's 0.88 is met by
-    neither: docs/evaluation.md); below 0.86 the recipe has regressed. ~2 min."""
+    ego-lane area F 0.896 today (0.892 the other way round: docs/evaluation.md; 0.875 and
+    0.862 before the head searched lane changes in the view sheared for the car's
+    heading); issue 12's target, 0.88, is the floor. ~2 min."""
     root = shared_path("kitti_road")
     import importlib.util
 
@@ -110,7 +113,7 @@ def test_kitti_recipe_fitted_on_half_the_frames_holds_on_the_other_half(tmp_path
                  "--format", "kitti-road", "--only-predicted", "--out", str(out / "eval")]) == 0
     s = json.loads((out / "eval" / "eval_summary.json").read_text())["kitti_road"]
     assert s["frames"] == 24 and s["frames_with_lanes"] == 24, s
-    assert s["image"]["f"] >= 0.86, s["image"]
+    assert s["image"]["f"] >= 0.88, s["image"]
 
 
 def test_a_new_camera_fitted_on_three_tusimple_frames_holds_on_the_other_three(tmp_path):

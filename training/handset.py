@@ -48,11 +48,13 @@ def real_road_head(**changes) -> LineFitParams:
     line parallel to it lies within 0.75 m of that place (a fifth of a lane: lanes of one
     road class differ by about that much, 3.0-3.75 m on motorways, 2.75-3.5 m in towns, and
     the neighbour lane's line is a whole lane away); no lane base within 0.4 m of the
-    camera's centre line (arrows painted in the lane)."""
+    camera's centre line (arrows painted in the lane); where the car points across the
+    road by more than the sliding windows can follow (a lane change, up to about 29
+    degrees), the search is made again in the view sheared upright for that heading."""
     params = dict(base_peak_share=0.1, couple_windows=True, base_candidates=3,
                   max_pitch_error_rad=float(np.radians(1.5)), joint_fit=True,
                   outlier_px=32.0, lane_width_m=(2.2, 5.5), infer_width_m=3.3,
-                  infer_snap_m=0.75, centre_clear_m=0.4)
+                  infer_snap_m=0.75, centre_clear_m=0.4, max_heading_rad=0.5)
     params.update(changes)
     return LineFitParams(**params)
 

@@ -22,6 +22,7 @@ import numpy as np
 from lanetorch.checkpoint import LineFitParams
 from lanetorch.lanes import measure
 from lanetorch.lanes.extrapolate import merge_rows, seen_rows, support_rows
+from lanetorch.lanes.heading import heading_shear, shear_view, unshear_fit
 from lanetorch.lanes.line_fit import (
     LaneLine,
     LineFit,
@@ -30,6 +31,7 @@ from lanetorch.lanes.line_fit import (
     lane_pixels,
     lookahead_fit,
     row_weights,
+    scaled_params,
     sliding_window_fit,
 )
 from lanetorch.threshold.border import split as split_border
@@ -123,6 +125,12 @@ class LaneTracker:
         self.camera_height_m = camera_height_m
         self.weights = row_weights(self.bev_size[1], self.mpp[1], z_near_m or 0.0,
                                    params.near_weight_power)
+        # the car's row below the view, for the heading search (the view's bottom row
+        # without a known z_near)
+        self.car_row_px = self.bev_size[1] + (z_near_m or 0.0) / self.mpp[1]
+        margin_px = scaled_params(params, self.bev_size)[0]
+        self.min_heading_rad = float(np.arctan(margin_px * params.n_windows / self.bev_size[1]
+                                               * self.mpp[0] / self.mpp[1]))
         self.reset()
 
     @property
@@ -146,21 +154,49 @@ class LaneTracker:
         lane binary and the road-border pixels, :mod:`lanetorch.threshold.border`; None
         when there are none), whose lanes are taken where they pass the checks and the
         paint's do not, or their width is nearer the expected lane width by the gain."""
+        gain = self.params.border_width_gain_m
+        if self.params.max_heading_rad > 0:
+            ys, xs = lane_pixels(binary)
+            shear = heading_shear(ys, xs, self.mpp, self.car_row_px,
+                                  self.params.max_heading_rad)
+            if abs(np.arctan(shear * self.mpp[0] / self.mpp[1])) >= self.min_heading_rad:
+                alt, _, on_border = self._heading_search(binary, borders(), shear)
+                if alt is not None:
+                    self.on_border = on_border
+                    return alt, ""
         fit, reason = self._search(binary)
         self.on_border = False
         miss = None if reason else self._width_miss_m(fit)
-        if miss is not None and miss <= self.params.border_width_gain_m:
+        if miss is not None and miss <= gain:
             return fit, reason      # (no width can be nearer by the gain)
         with_border = borders()
-        if with_border is None:
-            return fit, reason
-        alt, alt_reason = self._search(with_border)
-        if alt_reason:
-            return fit, reason
-        if reason or self._width_miss_m(alt) + self.params.border_width_gain_m < miss:
-            self.on_border = True
-            return alt, ""
+        if with_border is not None:
+            alt, alt_reason = self._search(with_border)
+            if not alt_reason and (reason or self._width_miss_m(alt) + gain < miss):
+                self.on_border = True
+                fit, reason, miss = alt, "", self._width_miss_m(alt)
         return fit, reason
+
+    def _heading_search(self, binary: np.ndarray, with_border: np.ndarray | None, shear
+                        ) -> tuple[LineFit | None, float, bool]:
+        """:meth:`_search` in the view sheared upright for the car's heading against the
+        road (:mod:`lanetorch.lanes.heading`, from the paint's pixels), on the paint and
+        then on the paint with the borders: (the first fit that passes the checks, in the
+        view's pixels, or None; its width miss across the lane, in metres; whether it
+        took the borders)."""
+        # a lane's width across it, not along the view's rows
+        across = float(np.cos(np.arctan(shear * self.mpp[0] / self.mpp[1])))
+        for source, on_border in ((binary, False), (with_border, True)):
+            if source is None:
+                continue
+            # the checks are made in the sheared view, where the lanes either side of the
+            # car's centre column are those either side of the car (in the view they may
+            # both lie to one side of it: the car points across the road)
+            fit, reason = self._search(shear_view(source, shear, self.car_row_px))
+            if not reason:
+                fit = unshear_fit(fit, shear, self.car_row_px)
+                return fit, self._pair_cost(fit, 0, across), on_border
+        return None, 0.0, False
 
     def _width_miss_m(self, fit: LineFit) -> float:
         """How far a pair's width, a quarter of the view up from its bottom, is from the
@@ -201,14 +237,16 @@ class LaneTracker:
                 return inferred, ""
         return first
 
-    def _pair_cost(self, fit: LineFit, rank: int) -> float:
+    def _pair_cost(self, fit: LineFit, rank: int, across: float = 1.0) -> float:
         """Metres: how far the pair's width, a quarter of the view up from its bottom (near
         the car, where the pose errs least), is from the expected lane width, plus
-        ``pair_rank_cost_m`` per step ``rank`` out from the nearest pair of bases."""
+        ``pair_rank_cost_m`` per step ``rank`` out from the nearest pair of bases.
+        ``across``: the width along the view's rows times this is the lane's width."""
         p = self.params
         expected = p.infer_width_m if p.infer_width_m > 0 else 0.5 * sum(p.lane_width_m)
         y = np.array([0.75 * self.bev_size[1]])
-        width = measure.lane_width_m(fit.left.coeffs, fit.right.coeffs, y, self.mpp[0])[0]
+        width = across * measure.lane_width_m(fit.left.coeffs, fit.right.coeffs, y,
+                                              self.mpp[0])[0]
         return float(abs(width - expected) + p.pair_rank_cost_m * rank)
 
     def _seen_width_px(self) -> np.ndarray:
