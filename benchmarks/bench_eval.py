@@ -15,7 +15,8 @@ Runs ``lanetorch detect`` / ``lanetorch eval`` / ``lanetorch fit`` exactly as a 
 * **The assignment's bags** (``mp1/bag_frames``): ``0011`` and ``0056`` (KITTI urban
   drives, 24 frames) with ``highway`` and ``kitti``, the snowfall ``0484`` (11 frames) with
   ``snow`` and ``snow-fitted``: frames with lanes. There are no labels: ``--pictures``
-  writes contact sheets to look at (``bag_frames.jpg``, ``snow_frames.jpg``).
+  writes contact sheets to look at (``bag_frames.jpg``, ``snow_frames.jpg``) and the
+  KITTI lane changes with ``highway`` (``kitti_lane_changes.jpg``).
 * **TuSimple** (6 frames): the recipe for a new camera fitted on 3 frames, scored on the
   other 3, both ways round (ego-lane accuracy); then fitted on each of the 20 ways to take
   3 of the 6, the mean over the 20 (~4 min).
@@ -88,7 +89,24 @@ def lanes_found(pred: Path) -> tuple[int, int]:
     return sum(bool(r.get("detected")) for r in records), len(records)
 
 
-def kitti_rows(out: Path) -> list[dict]:
+# KITTI road frames of a lane change (the car 20-25 degrees off the road): docs/evaluation.md
+LANE_CHANGE_FRAMES = ("um_000010", "um_000045")
+
+
+def side_by_side(stems: tuple[str, ...], det: Path, path: Path, width: int = 1240) -> None:
+    """Each frame's annotated picture beside its bird's-eye picture, one row per frame."""
+    rows = []
+    for stem in stems:
+        a = cv2.imread(str(det / "annotated" / f"{stem}.png"))
+        b = cv2.imread(str(det / "birdseye" / f"{stem}.png"))
+        b = cv2.resize(b, (int(b.shape[1] * a.shape[0] / b.shape[0]), a.shape[0]))
+        row = np.hstack([a, b])
+        rows.append(cv2.resize(row, (width, int(row.shape[0] * width / row.shape[1]))))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, 80])
+
+
+def kitti_rows(out: Path, pictures: Path | None = None) -> list[dict]:
     from lanetorch.io.labels import read_labels
 
     frames = read_labels(KITTI, "kitti-road")
@@ -103,6 +121,9 @@ def kitti_rows(out: Path) -> list[dict]:
             ("synthetic frames only" if name == "highway" else "unfitted start")
         rows.append({"set": "KITTI road", "checkpoint": name, "scope": scope,
                      "kitti": s["kitti_road"]})
+        if pictures is not None and name == "highway":
+            side_by_side(LANE_CHANGE_FRAMES, out / f"kitti_{name}",
+                         pictures / "kitti_lane_changes.jpg")
     counts = None
     for fit_on, score_on in (("0-23", "24-47"), ("24-47", "0-23")):
         skip = 0 if fit_on == "0-23" else 24
@@ -314,8 +335,9 @@ def main(argv=None) -> int:
         if not root.exists():
             print(f"{name}: {root} absent, skipped")
             continue
-        rows += bag_rows(out, Path(a.pictures) if a.pictures else None) if make is None \
-            else make(out)
+        pictures = Path(a.pictures) if a.pictures else None
+        rows += bag_rows(out, pictures) if make is None else \
+            kitti_rows(out, pictures) if make is kitti_rows else make(out)
     print("\n" + table(rows))
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=2) + "\n")

@@ -85,7 +85,7 @@ def test_a_fit_of_the_sheared_view_is_the_same_curve_in_the_view():
     left = xs[xs < BEV[0] / 2]
     assert np.ptp(left) <= 6 and abs(np.median(left) - (BEV[0] / 2 - 1.7 / MPP[0])) <= 3
     line = LaneLine(np.array([0.0, 0.0, BEV[0] / 2 - 1.7 / MPP[0]]), xs[:3], ys[:3])
-    back = unshear_fit(LineFit(line, None), s, CAR_ROW).left
+    back = unshear_fit(LineFit(line, None), s, CAR_ROW, BEV[0]).left
     rows = np.array([330.0, 400.0, 481.0])   # (the line leaves the view above)
     ys0, xs0 = lane_pixels(road)
     for y in rows.astype(int):
@@ -157,3 +157,32 @@ def test_the_sheared_view_keeps_the_binary_size_and_values():
     assert np.array_equal(shear_view(road, 0.0, CAR_ROW), road)
     # the lines upright at their place at the car stay in the view
     assert cv2.countNonZero(out) > 0.9 * cv2.countNonZero(road)
+
+
+def test_the_pictures_show_the_search_along_the_heading():
+    from lanetorch.output.annotate import WINDOW_BGR, annotate_frame, birdseye_picture
+
+    road = _road(24.0, (-5.4, -2.1, 1.2))
+    result = _tracker(max_heading_rad=0.5).update(road)
+    assert result.fit.shear != 0 and result.fit.windows
+    pic = birdseye_picture(road, result)
+    # the windows are drawn slanted as the road: a window's top edge lies right of its
+    # bottom edge by the shear over its height
+    drawn = 0
+    for x0, y0, _x1, y1 in result.fit.windows[2:]:   # (the legend covers the bottom row)
+        x_top = int(round(x0 + result.fit.shear * (y0 - result.fit.shear_row_px)))
+        x_bottom = int(round(x0 + result.fit.shear * (y1 - result.fit.shear_row_px)))
+        assert x_top - x_bottom > 20
+        if 0 <= x_top < BEV[0]:
+            drawn += bool((pic[y0:y0 + 2, max(0, x_top - 1):x_top + 2] == WINDOW_BGR)
+                          .all(axis=2).any())
+    assert drawn >= 3
+    ckpt = load_preset("highway")
+    ckpt.bev_size, ckpt.metres_per_pixel = BEV, MPP
+    frame = np.zeros((375, 1242, 3), np.uint8)
+    with_text = annotate_frame(frame, result, ckpt)
+    upright = dataclasses.replace(result, fit=dataclasses.replace(result.fit, shear=0.0))
+    plain = annotate_frame(frame, upright, ckpt)
+    # the same picture but one more line of text: the heading the lanes were searched along
+    rows = np.flatnonzero((with_text != plain).any(axis=(1, 2)))
+    assert len(rows) > 5 and rows.max() < 120

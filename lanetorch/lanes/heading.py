@@ -88,14 +88,19 @@ def shear_view(binary: np.ndarray, shear: float, car_row_px: float) -> np.ndarra
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
-def unshear_fit(fit: LineFit, shear: float, car_row_px: float) -> LineFit:
+def unshear_fit(fit: LineFit, shear: float, car_row_px: float, width_px: int) -> LineFit:
     """A :class:`LineFit` of the sheared view (:func:`shear_view`) in the unsheared view's
-    pixels: ``x = x' + shear (y - car_row_px)``, still a parabola in ``y``."""
+    pixels: ``x = x' + shear (y - car_row_px)``, still a parabola in ``y``; the lane pixels
+    go back to their columns (within the view's ``width_px``), the windows stay in the
+    sheared view (``LineFit.shear``)."""
     def back(line: LaneLine | None) -> LaneLine | None:
         if line is None:
             return None
         a, b, c = line.coeffs
         xs = np.round(line.xs + shear * (line.ys - car_row_px)).astype(line.xs.dtype)
-        return LaneLine(np.array([a, b + shear, c - shear * car_row_px]), xs, line.ys)
+        inside = (xs >= 0) & (xs < width_px)
+        return LaneLine(np.array([a, b + shear, c - shear * car_row_px]), xs[inside],
+                        line.ys[inside])
 
-    return LineFit(back(fit.left), back(fit.right), [], f"heading-{fit.method}")
+    return LineFit(back(fit.left), back(fit.right), fit.windows, f"heading-{fit.method}",
+                   shear, car_row_px)

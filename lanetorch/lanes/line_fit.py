@@ -40,6 +40,10 @@ class LineFit:
     right: LaneLine | None
     windows: list[tuple[int, int, int, int]] = field(default_factory=list)  # x0, y0, x1, y1
     method: str = "windows"
+    # the windows lie in the view sheared by x' = x - shear (y - shear_row_px) (a search
+    # along the car's heading, lanetorch.lanes.heading); the lanes are in the view's pixels
+    shear: float = 0.0
+    shear_row_px: float = 0.0
 
 
 def scaled_params(params: LineFitParams, bev_size: tuple[int, int]) -> tuple[float, int, float]:

@@ -153,60 +153,63 @@ class LaneTracker:
         the expected width by more than ``border_width_gain_m``, on ``borders()`` (the
         lane binary and the road-border pixels, :mod:`lanetorch.threshold.border`; None
         when there are none), whose lanes are taken where they pass the checks and the
-        paint's do not, or their width is nearer the expected lane width by the gain."""
-        gain = self.params.border_width_gain_m
+        paint's do not, or their width is nearer the expected lane width by the gain.
+        First, where the car points across the road by more than the windows follow
+        (``max_heading_rad``), the same in the view sheared upright for its heading
+        (:meth:`_heading_search`), whose lanes are taken where they pass the checks."""
         if self.params.max_heading_rad > 0:
             ys, xs = lane_pixels(binary)
             shear = heading_shear(ys, xs, self.mpp, self.car_row_px,
                                   self.params.max_heading_rad)
             if abs(np.arctan(shear * self.mpp[0] / self.mpp[1])) >= self.min_heading_rad:
-                alt, _, on_border = self._heading_search(binary, borders(), shear)
-                if alt is not None:
-                    self.on_border = on_border
-                    return alt, ""
+                fit = self._heading_search(binary, borders, shear)
+                if fit is not None:
+                    return fit, ""
+        gain = self.params.border_width_gain_m
         fit, reason = self._search(binary)
         self.on_border = False
         miss = None if reason else self._width_miss_m(fit)
         if miss is not None and miss <= gain:
             return fit, reason      # (no width can be nearer by the gain)
         with_border = borders()
-        if with_border is not None:
-            alt, alt_reason = self._search(with_border)
-            if not alt_reason and (reason or self._width_miss_m(alt) + gain < miss):
-                self.on_border = True
-                fit, reason, miss = alt, "", self._width_miss_m(alt)
+        if with_border is None:
+            return fit, reason
+        alt, alt_reason = self._search(with_border)
+        if not alt_reason and (reason or self._width_miss_m(alt) + gain < miss):
+            self.on_border = True
+            return alt, ""
         return fit, reason
 
-    def _heading_search(self, binary: np.ndarray, with_border: np.ndarray | None, shear
-                        ) -> tuple[LineFit | None, float, bool]:
-        """:meth:`_search` in the view sheared upright for the car's heading against the
-        road (:mod:`lanetorch.lanes.heading`, from the paint's pixels), on the paint and
-        then on the paint with the borders: (the first fit that passes the checks, in the
-        view's pixels, or None; its width miss across the lane, in metres; whether it
-        took the borders)."""
-        # a lane's width across it, not along the view's rows
+    def _heading_search(self, binary: np.ndarray, borders: Callable[[], np.ndarray | None],
+                        shear: float) -> LineFit | None:
+        """:meth:`_search` in the view sheared by ``shear`` (columns per row) about the
+        car's row (:mod:`lanetorch.lanes.heading`), on the paint, then on ``borders()``:
+        the first fit that passes the checks there, in the view's pixels, or None."""
+        # a lane's width along the view's rows is its width across it over this
         across = float(np.cos(np.arctan(shear * self.mpp[0] / self.mpp[1])))
-        for source, on_border in ((binary, False), (with_border, True)):
+        for on_border in (False, True):
+            source = borders() if on_border else binary
             if source is None:
                 continue
             # the checks are made in the sheared view, where the lanes either side of the
             # car's centre column are those either side of the car (in the view they may
             # both lie to one side of it: the car points across the road)
-            fit, reason = self._search(shear_view(source, shear, self.car_row_px))
+            fit, reason = self._search(shear_view(source, shear, self.car_row_px), across)
             if not reason:
-                fit = unshear_fit(fit, shear, self.car_row_px)
-                return fit, self._pair_cost(fit, 0, across), on_border
-        return None, 0.0, False
+                self.on_border = on_border
+                return unshear_fit(fit, shear, self.car_row_px, self.bev_size[0])
+        return None
 
     def _width_miss_m(self, fit: LineFit) -> float:
         """How far a pair's width, a quarter of the view up from its bottom, is from the
         expected lane width (:meth:`_pair_cost` of the nearest pair)."""
         return self._pair_cost(fit, 0)
 
-    def _search(self, binary: np.ndarray) -> tuple[LineFit, str]:
+    def _search(self, binary: np.ndarray, across: float = 1.0) -> tuple[LineFit, str]:
         """Sliding windows from the histogram's candidate bases, nearest pairs first; the
         first pair that passes the checks (with ``pair_rank_cost_m``: the passing pair of
-        the best :meth:`_pair_cost`), else the nearest pair's fit and reason."""
+        the best :meth:`_pair_cost`), else the nearest pair's fit and reason. ``across``:
+        a lane's width across it over its width along the rows (a sheared view)."""
         p = self.params
         # two lanes closer than 3/4 of the narrowest plausible lane are one marking
         min_sep = 0.75 * p.lane_width_m[0] / self.mpp[0]
@@ -226,13 +229,13 @@ class LaneTracker:
             if not reason:
                 if p.pair_rank_cost_m <= 0:
                     return fit, ""
-                passing.append((self._pair_cost(fit, i + j), len(passing), fit))
+                passing.append((self._pair_cost(fit, i + j, across), len(passing), fit))
             if first is None:
                 first = (fit, reason)
         if passing:
             return min(passing)[2], ""
         if p.infer_width_m > 0:
-            inferred = self._infer_other_side(first[0], pixels)
+            inferred = self._infer_other_side(first[0], pixels, across)
             if inferred is not None:
                 return inferred, ""
         return first
@@ -259,14 +262,14 @@ class LaneTracker:
         return np.array([0.0, 0.0, self.params.infer_width_m / self.mpp[0]])
 
     def _infer_other_side(self, fit: LineFit,
-                          pixels: tuple[np.ndarray, np.ndarray] | None = None
-                          ) -> LineFit | None:
+                          pixels: tuple[np.ndarray, np.ndarray] | None = None,
+                          across: float = 1.0) -> LineFit | None:
         """``fit`` with its missing or implausible lane replaced by one at the lane width
         (:meth:`_seen_width_px`) from the lane that was found strongly (at least twice
         ``min_lane_pixels``, over more than half the view's rows, on its own side of the
         camera); None if neither was. With ``infer_snap_m`` and the binary's ``pixels``
         (:func:`lane_pixels`) a worn line near that place is taken first
-        (:meth:`_snap_to_paint`)."""
+        (:meth:`_snap_to_paint`). ``across``: as in :meth:`_search`."""
         p = self.params
         w, h = self.bev_size
         best = None
@@ -282,7 +285,7 @@ class LaneTracker:
         if best is None:
             return None
         side, line = best
-        shift = self._seen_width_px() * (1 if side == "left" else -1)
+        shift = self._seen_width_px() / across * (1 if side == "left" else -1)
         other = LaneLine(line.coeffs + shift, line.xs[:0], line.ys[:0])
         if p.infer_snap_m > 0 and pixels is not None:
             snapped = self._snap_to_paint(line, other, side, pixels, fit.windows)

@@ -155,6 +155,10 @@ def annotate_frame(frame_bgr: np.ndarray, result: TrackResult, ckpt: Checkpoint,
         lines.append("(holding last good fit)")
     if result.inferred:
         lines.append(f"({result.inferred} lane not seen: put at the lane width)")
+    if result.status == "fitted" and result.fit.shear:
+        mx, my = ckpt.metres_per_pixel
+        deg = abs(np.degrees(np.arctan(result.fit.shear * mx / my)))
+        lines.append(f"(heading {deg:.0f} deg off the road: searched along it)")
     _text(out, lines)
     return out
 
@@ -206,7 +210,13 @@ def birdseye_picture(binary_bev: np.ndarray, result: TrackResult,
         if line is not None:
             pixels[line.ys.astype(np.intp) * wb + line.xs] = color
     for x0, y0, x1, y1 in fit.windows:
-        cv2.rectangle(out, (x0, y0), (x1, y1), WINDOW_BGR, 1)
+        if fit.shear:
+            # a window of the search along the car's heading: slanted as the road
+            corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
+            corners[:, 0] += fit.shear * (corners[:, 1] - fit.shear_row_px)
+            cv2.polylines(out, [corners.round().astype(np.int32)], True, WINDOW_BGR, 1)
+        else:
+            cv2.rectangle(out, (x0, y0), (x1, y1), WINDOW_BGR, 1)
     for coeffs, support in zip((result.left, result.right), support_rows(result, hb),
                                strict=True):
         if coeffs is not None:
