@@ -120,12 +120,13 @@ def test_a_new_camera_fitted_on_three_tusimple_frames_holds_on_the_other_three(t
     """The new-camera recipe (``fit --init highway`` on 3 labelled frames, the bands by the
     lanes the head finds) fitted on each of the 20 ways to take 3 of the 6 TuSimple frames
     and scored on the other 3 (``benchmarks/bench_eval.py``, as its table does): mean ego
-    accuracy 0.695 today (the target, 0.90, is not met: docs/evaluation.md); below 0.68
-    the recipe has regressed. Fitted on frames 0-2, frames 3-5 score 0.861 (floor 0.82).
-    Two fits alone would not do: on 3 frames one changed step of the detection search
-    changes which lanes a held-out frame keeps (frames 3-5 -> 0-2: 0.847 before the
-    tangent rule, 0.529 with it, 0.493 since highway has road borders; over the 20, 0.718,
-    0.716 and 0.695). ~4 min."""
+    accuracy 0.758 today, lanes in all 60 held-out frames (the target, 0.90, is not met:
+    docs/evaluation.md); below 0.74 the recipe has regressed. Fitted on frames 0-2,
+    frames 3-5 score 0.861 (floor 0.82). Two fits alone would not do: on 3 frames one
+    changed step of the detection search changes which lanes a held-out frame keeps
+    (frames 3-5 -> 0-2: 0.847 before the tangent rule, 0.529 with it, 0.493 since highway
+    has road borders, 0.697 since the search may not take a base peak share above 0.2;
+    over the 20, 0.718, 0.716, 0.695 and 0.758). ~4 min."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -136,5 +137,5 @@ def test_a_new_camera_fitted_on_three_tusimple_frames_holds_on_the_other_three(t
     scores = bench.tusimple_split_scores(tmp_path)
     assert len(scores) == 20
     mean = sum(v["accuracy"] for v in scores.values()) / 20
-    assert mean >= 0.68, scores
+    assert mean >= 0.74, scores
     assert scores["012"]["found"] == 3 and scores["012"]["accuracy"] >= 0.82, scores

@@ -201,3 +201,22 @@ def test_near_weighting_needs_the_view_distance_and_is_off_by_default():
     w = row_weights(482, 0.05, 5.9, 2.0)[ys]
     np.testing.assert_allclose(polyfit2(ys, xs, w), np.polyfit(ys, xs, 2, w=np.sqrt(w)),
                                rtol=1e-6, atol=1e-9)
+
+
+def test_every_base_share_the_fit_may_choose_keeps_a_dashed_ego_line():
+    # a dashed ego line (3 m dashes, 9 m gaps: a quarter of the road it runs along) 1.65 m
+    # left, a solid line one lane beyond it and a solid ego line right: each base peak
+    # share the detection search may take starts the left lane on the dashes, not on the
+    # solid line (0.5, an option before, took the 6.6 m pair)
+    from training.detection import HEAD_OPTIONS
+
+    img = _binary(-4.95, 1.65)
+    x = int(round(BEV[0] / 2 - 1.65 / MPP[0]))
+    for y in range(BEV[1] - 1, 0, -240):          # 12 m period at 5 cm rows
+        cv2.line(img, (x, y), (x, max(0, y - 60)), 1, 4)
+    for share in HEAD_OPTIONS["base_peak_share"]:
+        result = _track(img, base_peak_share=share)
+        assert result.status == "fitted", (share, result.reason)
+        assert abs(_x_bottom_m(result.left) + 1.65) < 0.1, share
+    wide = _track(img, base_peak_share=0.5)
+    assert wide.status != "fitted" or abs(_x_bottom_m(wide.left) + 1.65) > 1.0

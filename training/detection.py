@@ -328,9 +328,14 @@ class _Judge:
 
 # head settings the detection stage may choose among: pixels in runs shorter than this
 # along the road are dropped (0 keeps raised pavement markers, 1 m keeps only long paint),
-# and how significant a histogram peak must be to start a lane
+# and how significant a histogram peak must be to start a lane: at most a fifth of the
+# side's highest, since a dashed line paints a quarter to a third of the road it runs
+# along (3 m dashes, 9 m gaps in the US; 3 m / 6 m, 6 m / 12 m in Europe) and a share
+# above that passes over a dashed ego line for the solid line one lane beyond it
+# (0.5 was an option until 2026-12-24: three-frame TuSimple fits took it and lost the
+# lanes of the frames they did not see, a lane of 6-7 m)
 HEAD_OPTIONS = {"bev_min_length_m": (0.0, 0.25, 0.5, 1.0),
-                "base_peak_share": (0.05, 0.1, 0.2, 0.5),
+                "base_peak_share": (0.05, 0.1, 0.2),
                 "pair_rank_cost_m": (0.0, 0.25, 0.5, 1.0),
                 "near_weight_power": (0.0, 1.0, 2.0)}
 # with the edge filter's plane: whether the road's borders without paint are looked for
