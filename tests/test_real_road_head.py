@@ -220,3 +220,23 @@ def test_every_base_share_the_fit_may_choose_keeps_a_dashed_ego_line():
         assert abs(_x_bottom_m(result.left) + 1.65) < 0.1, share
     wide = _track(img, base_peak_share=0.5)
     assert wide.status != "fitted" or abs(_x_bottom_m(wide.left) + 1.65) > 1.0
+
+
+def test_through_a_lane_change_the_lane_reported_is_the_one_the_car_is_on():
+    # the car drifts right across a dashed line at 0.3 m per frame: the recent fits are
+    # averaged while they see one lane, and forgotten when the car is on the next one (an
+    # average of both would lie on the line between them)
+    tracker = LaneTracker(real_road_head(), BEV, MPP, HEIGHT_M)
+    errors = []
+    for k in range(18):
+        shift = -0.3 * k
+        lines = [x + shift for x in (-1.65, 1.65, 4.95)]
+        result = tracker.update(_binary(lines[0], lines[2], dashed=(lines[1],)))
+        if result.status != "fitted":
+            continue
+        left = max(x for x in lines if x < 0)
+        right = min(x for x in lines if x > 0)
+        centre = 0.5 * (_x_bottom_m(result.left) + _x_bottom_m(result.right))
+        errors.append(abs(centre - 0.5 * (left + right)))
+    assert len(errors) >= 12
+    assert max(errors) < 1.0, errors

@@ -1,5 +1,5 @@
 """Temporal lane tracking: look-ahead from the last fit, the average of the N most recent
-good fits, sanity checks, and holding the last good fit for a few frames.
+good fits of the same lane, sanity checks, and holding the last good fit for a few frames.
 
 Example:
     >>> import numpy as np, cv2
@@ -333,6 +333,18 @@ class LaneTracker:
         self.frames_since_good = 0
         self.on_border = False     # the last fresh search took the lanes with the borders
 
+    def _changed_lane(self, fit: LineFit) -> bool:
+        """Whether ``fit``'s lane centre, at the view's bottom row, lies more than half
+        its lane's width from that of the recent fits' average: a lane beside theirs."""
+        if not self.history:
+            return False
+        h = self.bev_size[1]
+        left = np.mean([e[0] for e in self.history], axis=0)
+        right = np.mean([e[1] for e in self.history], axis=0)
+        x_new = np.polyval(fit.left.coeffs, h), np.polyval(fit.right.coeffs, h)
+        centre_old = 0.5 * (np.polyval(left, h) + np.polyval(right, h))
+        return abs(0.5 * sum(x_new) - centre_old) > 0.5 * (x_new[1] - x_new[0])
+
     def _support(self) -> tuple:
         """Per lane the rows the averaged fits saw it on, together (an average of fits
         rests on all their pixels)."""
@@ -367,6 +379,10 @@ class LaneTracker:
         if fit is None or reason:
             fit, reason = self._fresh_search(binary, borders)
         if not reason:
+            if self._changed_lane(fit):
+                # another lane than the one the recent fits saw (a lane change): their
+                # average would lie between the two
+                self.history.clear()
             self.history.append((fit.left.coeffs, fit.right.coeffs, seen_rows(fit)))
             self.last_fit = fit
             self.frames_since_good = 0
