@@ -128,6 +128,8 @@ class LaneTracker:
         # the car's row below the view, for the heading search (the view's bottom row
         # without a known z_near)
         self.car_row_px = self.bev_size[1] + (z_near_m or 0.0) / self.mpp[1]
+        # the heading at which a line leaves a window's margin within one window's height:
+        # beyond it the sliding windows cannot follow the lines (19 deg in the KITTI view)
         margin_px = scaled_params(params, self.bev_size)[0]
         self.min_heading_rad = float(np.arctan(margin_px * params.n_windows / self.bev_size[1]
                                                * self.mpp[0] / self.mpp[1]))
